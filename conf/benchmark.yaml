@@ -1,0 +1,15 @@
+# python -m nser.benchmark benchmark=<mode>: timing jobs (writes benchmark.json)
+defaults:
+  - sim: twin
+  - camera: anafi
+  - drone: anafi
+  - benchmark: render
+  - _self_
+  - preset: default
+  - override hydra/job_logging: nser
+
+hydra:
+  run:
+    dir: outputs/benchmark/${benchmark.mode}/${now:%Y-%m-%d_%H-%M-%S}
+  job:
+    chdir: false

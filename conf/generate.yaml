@@ -1,0 +1,33 @@
+# python -m nser.generate: perception flights in the twin → runs with ground truth + YOLO-seg export
+defaults:
+  - sim: twin
+  - camera: anafi
+  - drone: anafi
+  - _self_
+  - preset: default        # after _self_: a preset overrides this file; the command line overrides both
+  - override hydra/job_logging: nser
+
+generate:
+  name: default            # output folder data/twin/<name> (resumable); or hydra.run.dir=DIR
+  seed: 0
+  train_runs: 12
+  val_runs: 3
+  frames_per_run: 40
+  record_every: 2          # control steps (1/15 s) between saved frames
+  gimbals: [30, 45, 60, 75, 90]   # train runs cycle through these; val runs use val_gimbal
+  val_gimbal: 45
+  qualities: [low, high]
+  trajectory: mixed        # random | orbit | mixed
+  randomize_carpet: false  # domain randomisation of the carpet per run
+  distractors: 0
+  image_format: jpg        # jpg | png
+  jpeg_quality: 95
+  table_format: csv        # csv | parquet
+  workers: 2
+  progress: true
+
+hydra:
+  run:
+    dir: data/twin/${generate.name}
+  job:
+    chdir: false

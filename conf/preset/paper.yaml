@@ -1,0 +1,8 @@
+# @package _global_
+# The paper's scale (for a GPU machine): 14693 train + 1123 val twin frames.
+generate:
+  name: paper
+  train_runs: 200
+  val_runs: 16
+  frames_per_run: 74
+  record_every: 2

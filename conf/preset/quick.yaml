@@ -1,0 +1,7 @@
+# @package _global_
+# A small configuration of every job that runs on a 2-core CPU in minutes (tests, smoke runs).
+generate:
+  name: quick
+  train_runs: 8
+  val_runs: 2
+  frames_per_run: 30

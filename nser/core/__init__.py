@@ -1,0 +1,1 @@
+"""Shared infrastructure: errors, atomic I/O, the Hydra job pattern."""

@@ -1,0 +1,133 @@
+"""One Hydra pattern for every job: ``python -m nser.<job> [overrides]``.
+
+Each job module defines ``run(cfg, out_dir) -> dict`` and a Hydra ``main`` that calls
+:func:`execute`. The job writes into its Hydra run folder (``hydra.run.dir=DIR`` honoured) and
+ends by writing ``summary.json`` there; a :class:`~nser.core.errors.NserError` is printed as one
+paragraph and the process exits with status 2 (no traceback for user mistakes).
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import platform
+import socket
+import subprocess
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from omegaconf import DictConfig, OmegaConf
+
+from nser.core.errors import NserError
+from nser.core.io import write_json
+
+log = logging.getLogger("nser")
+
+CONF_DIR = str(Path(__file__).resolve().parents[2] / "conf")
+
+
+def git_commit() -> str | None:
+    """The commit of the source tree, for provenance (None outside a git checkout)."""
+    try:
+        out = subprocess.run(
+            ["git", "rev-parse", "HEAD"],
+            cwd=Path(__file__).resolve().parents[2],
+            capture_output=True,
+            text=True,
+            timeout=5,
+        )
+        return out.stdout.strip() if out.returncode == 0 else None
+    except (OSError, subprocess.SubprocessError):
+        return None
+
+
+def output_dir() -> Path:
+    """The current Hydra run folder (the working directory outside Hydra)."""
+    try:
+        from hydra.core.hydra_config import HydraConfig
+
+        return Path(HydraConfig.get().runtime.output_dir)
+    except (ImportError, ValueError):
+        return Path.cwd()
+
+
+def machine_info() -> dict[str, Any]:
+    cpu = platform.processor() or platform.machine()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return {
+        "host": socket.gethostname(),
+        "platform": platform.platform(),
+        "python": platform.python_version(),
+        "cpu_count": os.cpu_count(),
+        "cpu": cpu,
+    }
+
+
+def execute(name: str, cfg: DictConfig, run: Callable[[DictConfig, Path], dict]) -> Any:
+    """Run a job body, write ``summary.json``, turn user errors into one clear paragraph."""
+    out = output_dir()
+    out.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    try:
+        result = run(cfg, out) or {}
+    except NserError as exc:
+        msg = " ".join(str(exc).split())
+        print(f"\nnser.{name}: error: {msg}\n", file=sys.stderr)
+        write_json(out / "summary.json", {"job": name, "status": "error", "error": msg})
+        sys.exit(2)
+    summary = {
+        "job": name,
+        "status": "ok",
+        "elapsed_s": round(time.perf_counter() - t0, 3),
+        "output_dir": str(out),
+        "git_commit": git_commit(),
+        **result,
+    }
+    write_json(out / "summary.json", summary)
+    log.info("summary written to %s", out / "summary.json")
+    return result.get("objective")
+
+
+def _precheck_run_dir(argv: list[str]) -> None:
+    """Hydra creates ``hydra.run.dir`` before the job starts; check it first for a clear message."""
+    for arg in argv:
+        if arg.startswith("hydra.run.dir="):
+            path = Path(arg.split("=", 1)[1])
+            try:
+                path.mkdir(parents=True, exist_ok=True)
+                probe = path / f".nser-write-test-{os.getpid()}"
+                probe.write_text("")
+                probe.unlink()
+            except OSError as exc:
+                print(
+                    f"\nerror: the output folder {path} cannot be created or written ({exc.strerror}: "
+                    f"{exc.filename}); choose another with hydra.run.dir=DIR.\n",
+                    file=sys.stderr,
+                )
+                sys.exit(2)
+
+
+def cli(name: str, run: Callable[[DictConfig, Path], dict], config_name: str | None = None) -> Any:
+    """Entry point of ``python -m nser.<name>``: Hydra over ``conf/<config_name>.yaml``."""
+    import hydra
+
+    _precheck_run_dir(sys.argv[1:])
+
+    @hydra.main(config_path=CONF_DIR, config_name=config_name or name, version_base="1.3")
+    def _main(cfg: DictConfig) -> Any:
+        return execute(name, cfg, run)
+
+    return _main()
+
+
+def to_container(cfg: DictConfig) -> dict:
+    return OmegaConf.to_container(cfg, resolve=True)  # type: ignore[return-value]

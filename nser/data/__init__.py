@@ -1,0 +1,1 @@
+"""Datasets on disk: the twin's run format, YOLO-seg export, loaders."""

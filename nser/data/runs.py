@@ -1,0 +1,127 @@
+"""The run format shared by twin data generation, teacher flights and real recordings.
+
+One folder per run::
+
+    RUN/images/000000.jpg   frames (RGB; jpg or png)
+    RUN/masks/000000.png    car mask, 0 / 255
+    RUN/parts/000000.png    part map, 0 background / 1 front / 2 back
+    RUN/labels/000000.txt   YOLO-seg polygon label (class 0 = car), empty when no car
+    RUN/frames.csv          per-frame table: time, poses, commands, pixel counts (or .parquet)
+    RUN/meta.json           intrinsics, gimbal, quality, seed, start pose, spec, "complete": true
+
+A run folder is built under a temporary name and renamed when complete (:func:`atomic_dir`), so a
+folder with this layout but without ``complete`` in its meta was damaged from outside.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pandas as pd
+
+from nser.core.errors import DataError
+from nser.core.io import atomic_write_text, read_json
+
+RUN_FORMAT_VERSION = 1
+CLASS_NAMES = {0: "car"}
+SUBDIRS = ("images", "masks", "parts", "labels")
+
+
+def spec_hash(spec: Mapping) -> str:
+    """A short stable hash of a run's specification (what the run folder must match to resume)."""
+    return hashlib.sha1(json.dumps(spec, sort_keys=True, default=str).encode()).hexdigest()[:12]
+
+
+def frame_name(i: int) -> str:
+    return f"{i:06d}"
+
+
+def mask_polygon(
+    mask: np.ndarray, min_pixels: int = 20, epsilon_px: float = 0.7
+) -> np.ndarray | None:
+    """Polygon (N, 2) of the largest car region, simplified to ``epsilon_px``; None if too small."""
+    m = mask.astype(np.uint8)
+    if int(m.sum()) < min_pixels:
+        return None
+    contours, _ = cv2.findContours(m, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+    if not contours:
+        return None
+    c = max(contours, key=cv2.contourArea)
+    c = cv2.approxPolyDP(c, epsilon_px, True).reshape(-1, 2)
+    return c.astype(np.float64) if len(c) >= 3 else None
+
+
+def yolo_label(mask: np.ndarray, min_pixels: int = 20) -> str:
+    """YOLO-seg label text: ``0 x1 y1 x2 y2 ...`` normalised to [0, 1]; '' when no car."""
+    poly = mask_polygon(mask, min_pixels)
+    if poly is None:
+        return ""
+    h, w = mask.shape
+    # contour vertices are pixel indices; pixel (i, j) spans [i, i+1): use its centre
+    xy = (poly + 0.5) / np.array([w, h])
+    xy = np.clip(xy, 0.0, 1.0)
+    return "0 " + " ".join(f"{v:.6f}" for v in xy.reshape(-1)) + "\n"
+
+
+def write_table(df: pd.DataFrame, run_dir: Path, fmt: str) -> Path:
+    if fmt == "parquet":
+        path = run_dir / "frames.parquet"
+        df.to_parquet(path, index=False)
+    else:
+        path = run_dir / "frames.csv"
+        df.to_csv(path, index=False, float_format="%.6g")
+    return path
+
+
+def read_table(run_dir: Path) -> pd.DataFrame:
+    for name, reader in (("frames.parquet", pd.read_parquet), ("frames.csv", pd.read_csv)):
+        if (run_dir / name).is_file():
+            return reader(run_dir / name)
+    raise DataError(f"{run_dir} has no frames.csv or frames.parquet; it is not a run folder.")
+
+
+def check_run(run_dir: Path, expected_hash: str | None = None) -> dict:
+    """Validate a complete run folder; return its meta. Raise DataError naming what is wrong."""
+    what = f"run folder {run_dir}"
+    meta_path = run_dir / "meta.json"
+    if not meta_path.is_file():
+        raise DataError(
+            f"{what} has no meta.json, so it is damaged (runs are written atomically, something else changed it). Delete the folder and re-run to regenerate it."
+        )
+    meta = read_json(meta_path)
+    if not meta.get("complete"):
+        raise DataError(
+            f"{what} is not marked complete in meta.json. Delete the folder and re-run."
+        )
+    if expected_hash is not None and meta.get("spec_hash") != expected_hash:
+        raise DataError(
+            f"{what} was generated with another configuration (spec_hash {meta.get('spec_hash')} != {expected_hash}). "
+            "Write to another folder (e.g. generate.name=NEW or hydra.run.dir=DIR) or delete this one."
+        )
+    n = int(meta.get("n_frames", -1))
+    ext = meta.get("image_format", "jpg")
+    for sub, suffix in (("images", ext), ("masks", "png"), ("parts", "png"), ("labels", "txt")):
+        files = list((run_dir / sub).glob(f"*.{suffix}"))
+        if len(files) != n:
+            raise DataError(
+                f"{what} should hold {n} {sub}/*.{suffix} files but holds {len(files)}; it is damaged. Delete the folder and re-run."
+            )
+    return meta
+
+
+def write_dataset_yaml(root: Path, train: Sequence[Path], val: Sequence[Path]) -> Path:
+    """The ultralytics dataset yaml over run folders (``images/`` ↔ ``labels/`` side by side)."""
+    import yaml
+
+    doc = {
+        "path": str(root.resolve()),
+        "train": [str(Path(p).resolve() / "images") for p in train],
+        "val": [str(Path(p).resolve() / "images") for p in (val or train)],
+        "names": dict(CLASS_NAMES),
+    }
+    return atomic_write_text(root / "dataset.yaml", yaml.safe_dump(doc, sort_keys=False))

@@ -1,0 +1,113 @@
+"""Pinhole camera model of the Anafi stream and the gimbal-stabilised camera pose (pure numpy).
+
+Conventions (DESIGN §3): world z up, car at the origin facing +x; the camera frame is OpenCV's
+(x right, y down, z forward). Every pixel threshold of the paper is stated at 640 px width and is
+scaled with :func:`pixel_scale`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+REF_WIDTH = 640
+REF_HEIGHT = 360
+REF_HFOV_DEG = 69.0  # Anafi stream: f = 465.603 px at 640 px width
+
+
+def pixel_scale(width: int) -> float:
+    """Factor that converts a pixel threshold stated at 640 px width to ``width``."""
+    return float(width) / REF_WIDTH
+
+
+@dataclass(frozen=True)
+class Intrinsics:
+    """Square-pixel pinhole intrinsics; ``f`` in pixels, principal point at (cx, cy)."""
+
+    width: int
+    height: int
+    f: float
+    cx: float
+    cy: float
+
+    @classmethod
+    def from_hfov(cls, width: int, height: int, hfov_deg: float = REF_HFOV_DEG) -> Intrinsics:
+        f = (width / 2.0) / math.tan(math.radians(hfov_deg) / 2.0)
+        return cls(int(width), int(height), f, width / 2.0, height / 2.0)
+
+    @property
+    def hfov_deg(self) -> float:
+        return math.degrees(2.0 * math.atan(self.width / (2.0 * self.f)))
+
+    @property
+    def vfov_deg(self) -> float:
+        """Vertical field of view: what pybullet's ``fov`` argument means."""
+        return math.degrees(2.0 * math.atan(self.height / (2.0 * self.f)))
+
+    @property
+    def K(self) -> np.ndarray:  # noqa: N802 - the usual name
+        return np.array([[self.f, 0.0, self.cx], [0.0, self.f, self.cy], [0.0, 0.0, 1.0]])
+
+    def scaled(self, factor: float) -> Intrinsics:
+        """Intrinsics of the same camera at ``factor`` times the resolution (supersampling)."""
+        return Intrinsics(
+            int(round(self.width * factor)),
+            int(round(self.height * factor)),
+            self.f * factor,
+            self.cx * factor,
+            self.cy * factor,
+        )
+
+    def project(self, points_cam: np.ndarray) -> np.ndarray:
+        """Project camera-frame points (N, 3) to pixels (N, 2); points behind give NaN."""
+        p = np.asarray(points_cam, dtype=float).reshape(-1, 3)
+        z = np.where(p[:, 2] > 1e-9, p[:, 2], np.nan)
+        return np.stack([self.f * p[:, 0] / z + self.cx, self.f * p[:, 1] / z + self.cy], axis=1)
+
+    def unproject(self, uv: np.ndarray, depth: np.ndarray) -> np.ndarray:
+        """Camera-frame points (N, 3) of pixels (N, 2) at optical-axis depth ``depth`` (N,)."""
+        uv = np.asarray(uv, dtype=float).reshape(-1, 2)
+        z = np.asarray(depth, dtype=float).reshape(-1)
+        return np.stack(
+            [(uv[:, 0] - self.cx) * z / self.f, (uv[:, 1] - self.cy) * z / self.f, z], 1
+        )
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def camera_rotation(yaw: float, pitch_down: float) -> np.ndarray:
+    """World-from-camera rotation (columns: camera x/right, y/down, z/forward in world axes).
+
+    ``yaw`` is the heading (rad, counter-clockwise from +x), ``pitch_down`` the gimbal tilt below
+    the horizon (rad, 0 = horizontal, pi/2 = straight down). The gimbal keeps roll at zero.
+    """
+    cy, sy = math.cos(yaw), math.sin(yaw)
+    cp, sp = math.cos(pitch_down), math.sin(pitch_down)
+    forward = np.array([cp * cy, cp * sy, -sp])
+    right = np.array([sy, -cy, 0.0])
+    down = np.cross(forward, right)
+    return np.stack([right, down, forward], axis=1)
+
+
+def world_to_camera(points_world: np.ndarray, cam_pos: np.ndarray, R_wc: np.ndarray) -> np.ndarray:  # noqa: N803
+    """Transform world points (N, 3) into the camera frame given its position and rotation."""
+    return (np.asarray(points_world, float).reshape(-1, 3) - np.asarray(cam_pos, float)) @ R_wc
+
+
+def ground_plane_depth(
+    uv: np.ndarray, intr: Intrinsics, height: float, pitch_down: float
+) -> np.ndarray:
+    """Optical-axis depth Z of ground points (z = 0) seen at pixels ``uv`` (N, 2).
+
+    With the camera ``height`` m above the ground and tilted ``pitch_down`` rad, the ray of
+    normalised coordinates (x, y, 1) meets the ground at Z = h / (sin θ + y cos θ). Rays at or
+    above the horizon get ``inf`` (no ground intersection).
+    """
+    uv = np.asarray(uv, dtype=float).reshape(-1, 2)
+    y = (uv[:, 1] - intr.cy) / intr.f
+    denom = math.sin(pitch_down) + y * math.cos(pitch_down)
+    with np.errstate(divide="ignore"):
+        return np.where(denom > 1e-9, height / np.maximum(denom, 1e-12), np.inf)

@@ -1,0 +1,121 @@
+"""A gymnasium environment over the twin, so the twin is usable on its own.
+
+``reset(seed=..., options={"pose": "left"})`` places the drone at a (jittered) start pose;
+``step(action)`` holds the PCMD action (roll, pitch, yaw percentages) for one control period and
+returns the next observation. Observations are a dict: ``rgb`` (when rendered), ``part`` (the
+ground-truth part map, 0/1/2) and ``pose`` (x, y, z, yaw). The reward is the negative distance
+to the goal pose (ground truth of the twin); episodes end by truncation at ``max_steps`` (the
+paper's termination rules live in the flight runner, which works with any backend).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from nser.sim.drone import DroneParams, DroneState, KinematicDrone
+from nser.sim.poses import POSE_NAMES, Pose2D, jitter, start_pose
+from nser.sim.twin import Frame, Twin
+
+CONTROL_DT = 0.15  # s: each command lasts 0.15 s in the paper's loop
+
+
+class TwinEnv(gym.Env):
+    """Closed-loop drone-in-the-twin environment (one pybullet client per instance)."""
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 15}
+
+    def __init__(
+        self,
+        sim: Mapping[str, Any],
+        camera: Mapping[str, Any],
+        drone: Mapping[str, Any],
+        render_rgb: bool = True,
+        control_dt: float = CONTROL_DT,
+        max_steps: int = 500,
+    ) -> None:
+        self.sim_cfg = sim
+        self.twin = Twin(sim, camera)
+        self.params = DroneParams(**dict(drone))
+        self.render_rgb = render_rgb
+        self.control_dt = float(control_dt)
+        self.max_steps = int(max_steps)
+        h, w = self.twin.intr.height, self.twin.intr.width
+        obs = {
+            "part": spaces.Box(0, 2, (h, w), np.uint8),
+            "pose": spaces.Box(-np.inf, np.inf, (4,), np.float64),
+        }
+        if render_rgb:
+            obs["rgb"] = spaces.Box(0, 255, (h, w, 3), np.uint8)
+        self.observation_space = spaces.Dict(obs)
+        self.action_space = spaces.Box(-100, 100, (3,), np.int64)
+        self.goal = Pose2D.from_cfg(sim["goal"])
+        self.drone: KinematicDrone | None = None
+        self.frame: Frame | None = None
+        self._steps = 0
+
+    @property
+    def intrinsics(self):
+        return self.twin.intr
+
+    def _observe(self) -> dict[str, np.ndarray]:
+        s = self.drone.s
+        self.frame = self.twin.render(s.x, s.y, s.z, s.yaw, rgb=self.render_rgb)
+        obs = {"part": self.frame.part, "pose": np.array([s.x, s.y, s.z, s.yaw])}
+        if self.render_rgb:
+            obs["rgb"] = self.frame.rgb
+        return obs
+
+    def _info(self) -> dict[str, Any]:
+        s = self.drone.s
+        return {
+            "t": s.t,
+            "distance_m": self.drone.distance,
+            "goal_distance_m": math.hypot(s.x - self.goal.x, s.y - self.goal.y),
+            "goal_yaw_error_deg": math.degrees(
+                math.atan2(math.sin(s.yaw - self.goal.yaw), math.cos(s.yaw - self.goal.yaw))
+            ),
+        }
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        options = options or {}
+        name = options.get("pose", POSE_NAMES[0])
+        if name == "goal":
+            pose = self.goal
+        else:
+            pose = start_pose(name, self.sim_cfg["poses"])
+        if options.get("jitter", True) and name != "goal":
+            j = self.sim_cfg.get("jitter", {})
+            pose = jitter(
+                pose, self.np_random, float(j.get("pos_std", 0.0)), float(j.get("yaw_std_deg", 0.0))
+            )
+        if "gimbal_deg" in options:
+            self.twin.set_gimbal(float(options["gimbal_deg"]))
+        self.drone = KinematicDrone(
+            self.params,
+            DroneState(pose.x, pose.y, self.params.altitude, pose.yaw),
+            seed=int(self.np_random.integers(0, 2**31 - 1)),
+        )
+        self._steps = 0
+        return self._observe(), self._info()
+
+    def step(self, action):
+        if self.drone is None:
+            raise RuntimeError("call reset() before step()")
+        self.drone.step(np.asarray(action), self.control_dt)
+        self._steps += 1
+        obs = self._observe()
+        info = self._info()
+        return obs, -info["goal_distance_m"], False, self._steps >= self.max_steps, info
+
+    def render(self):
+        return None if self.frame is None else self.frame.rgb
+
+    def close(self) -> None:
+        self.twin.close()

@@ -1,0 +1,97 @@
+"""Procedural, seeded textures for the carpet, the floor and the walls.
+
+No carpet texture ships with pybullet, and the real room's carpet is not public: we generate
+several styles (this also serves domain randomisation). Textures are uint8 RGB arrays whose
+rows run along the surface's second axis; ``pixels_per_m`` sets the texture detail.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+CARPET_STYLES = ("shag", "persian", "stripes", "checker")
+
+
+def _noise(rng: np.random.Generator, h: int, w: int, scale: float) -> np.ndarray:
+    """Smooth value noise in [0, 1]: white noise blurred at ``scale`` pixels."""
+    n = rng.random((h, w), dtype=np.float32)
+    k = max(1, int(scale) | 1)
+    n = cv2.GaussianBlur(n, (k * 3 | 1, k * 3 | 1), scale)
+    n -= n.min()
+    return n / max(float(n.max()), 1e-6)
+
+
+def _palette(rng: np.random.Generator) -> np.ndarray:
+    """A base colour and an accent colour (RGB floats 0..255), muted like real carpets."""
+    hue = rng.uniform(0, 180)
+    base = cv2.cvtColor(
+        np.uint8([[[hue, rng.uniform(60, 160), rng.uniform(70, 150)]]]), cv2.COLOR_HSV2RGB
+    )
+    hue2 = (hue + rng.uniform(40, 140)) % 180
+    acc = cv2.cvtColor(
+        np.uint8([[[hue2, rng.uniform(80, 200), rng.uniform(120, 220)]]]), cv2.COLOR_HSV2RGB
+    )
+    return np.stack([base[0, 0], acc[0, 0]]).astype(np.float32)
+
+
+def carpet_texture(
+    style: str, seed: int, size_m: tuple[float, float] = (5.0, 4.0), pixels_per_m: float = 160.0
+) -> np.ndarray:
+    """A carpet of ``size_m`` (x, y) metres; row index runs along y, column index along x."""
+    if style not in CARPET_STYLES:
+        from nser.core.errors import ConfigError
+
+        raise ConfigError(
+            f"sim.carpet.style={style!r} is unknown; choose one of {list(CARPET_STYLES)}."
+        )
+    rng = np.random.default_rng(seed)
+    w, h = int(round(size_m[0] * pixels_per_m)), int(round(size_m[1] * pixels_per_m))
+    base, acc = _palette(rng)
+    yy, xx = np.mgrid[0:h, 0:w].astype(np.float32)
+    u, v = xx / w, yy / h
+    if style == "shag":
+        t = 0.6 * _noise(rng, h, w, 6) + 0.4 * _noise(rng, h, w, 1.2)
+        pattern = (t > 0.55).astype(np.float32) * 0.35 + 0.15 * t
+    elif style == "persian":
+        border = ((np.minimum.reduce([u, v, 1 - u, 1 - v])) < 0.08).astype(np.float32)
+        inner = ((np.minimum.reduce([u, v, 1 - u, 1 - v])) < 0.11).astype(np.float32) - border
+        cu, cv = (u - 0.5) * size_m[0], (v - 0.5) * size_m[1]
+        diamonds = np.abs(np.sin(cu * 4.0 + cv * 4.0) * np.sin(cu * 4.0 - cv * 4.0)) > 0.55
+        medallion = (np.abs(cu) / 1.4 + np.abs(cv) / 1.0) < 1.0
+        pattern = np.clip(border + 0.6 * inner + 0.5 * (diamonds & medallion), 0, 1).astype(
+            np.float32
+        )
+    elif style == "stripes":
+        period = rng.uniform(0.15, 0.4)
+        pattern = (np.sin(2 * np.pi * (xx / pixels_per_m) / period) > 0.3).astype(np.float32) * 0.8
+    else:  # checker
+        cell = rng.uniform(0.25, 0.6) * pixels_per_m
+        pattern = (((xx // cell) + (yy // cell)) % 2).astype(np.float32) * 0.7
+    fibre = _noise(rng, h, w, 0.8)
+    img = base[None, None] * (1 - pattern[..., None]) + acc[None, None] * pattern[..., None]
+    img *= 0.85 + 0.3 * fibre[..., None]
+    return np.clip(img, 0, 255).astype(np.uint8)
+
+
+def floor_texture(seed: int, tile_m: float = 2.0, pixels_per_m: float = 80.0) -> np.ndarray:
+    """A tileable grey concrete floor (the bunker-like room around the carpet)."""
+    rng = np.random.default_rng(seed + 1)
+    n = int(round(tile_m * pixels_per_m))
+    t = 0.5 * _noise(rng, n, n, 10) + 0.5 * _noise(rng, n, n, 1.5)
+    grey = rng.uniform(95, 140)
+    img = np.repeat((grey * (0.8 + 0.4 * t))[..., None], 3, axis=2)
+    img[..., 2] *= rng.uniform(0.95, 1.05)
+    return np.clip(img, 0, 255).astype(np.uint8)
+
+
+def wall_texture(seed: int, tile_m: float = 2.0, pixels_per_m: float = 60.0) -> np.ndarray:
+    """A tileable painted wall with faint noise and a darker skirting band at the bottom."""
+    rng = np.random.default_rng(seed + 2)
+    n = int(round(tile_m * pixels_per_m))
+    t = _noise(rng, n, n, 4)
+    col = np.array(
+        [rng.uniform(170, 220), rng.uniform(170, 215), rng.uniform(160, 210)], np.float32
+    )
+    img = col[None, None] * (0.92 + 0.12 * t[..., None])
+    return np.clip(img, 0, 255).astype(np.uint8)

@@ -1,0 +1,242 @@
+"""The digital twin: scene + room + gimbal camera, rendering RGB with exact ground truth.
+
+Ground truth for every frame: the car mask, the front/back part map (the car's depth pixels
+unprojected into the car frame and split at its footprint centre), the optical-axis depth, car and
+drone poses, intrinsics and extrinsics. With ``rgb=False`` only the objects are rendered (the car
+needs no room to be segmented: ≈ 7 ms a frame at 640×360, DESIGN §5).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import pkgutil
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import cv2
+import numpy as np
+import pybullet as pb
+
+from nser.core.errors import ConfigError, check_choice, check_range
+from nser.geometry.camera import Intrinsics, camera_rotation
+from nser.geometry.obb import PART_BACK, PART_FRONT
+from nser.sim.room import Lighting, RoomGeometry, RoomRenderer
+from nser.sim.scene import Scene
+from nser.sim.textures import carpet_texture, floor_texture, wall_texture
+
+log = logging.getLogger(__name__)
+
+GIMBAL_RANGE_DEG = (30.0, 90.0)
+QUALITIES = ("low", "high")
+RENDERERS = ("tiny", "egl", "auto")
+
+
+@dataclass
+class Frame:
+    """One rendered frame and its ground truth."""
+
+    rgb: np.ndarray | None  # (H, W, 3) uint8 RGB
+    part: np.ndarray  # (H, W) uint8: 0 background, 1 front, 2 back
+    depth: np.ndarray  # (H, W) float32 optical-axis depth (m) of objects, inf on the room
+    intr: Intrinsics
+    cam_pos: np.ndarray  # world position of the camera (m)
+    R_wc: np.ndarray  # noqa: N815 - world-from-camera rotation (OpenCV camera axes)
+    gimbal_deg: float
+    drone: dict[str, float] = field(default_factory=dict)
+    car: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def mask(self) -> np.ndarray:
+        return self.part > 0
+
+    def extrinsics(self) -> np.ndarray:
+        """4×4 camera-from-world transform."""
+        T = np.eye(4)  # noqa: N806
+        T[:3, :3] = self.R_wc.T
+        T[:3, 3] = -self.R_wc.T @ self.cam_pos
+        return T
+
+
+def _interp(name: str) -> int:
+    check_choice("sim.qualities.*.interpolation", name, ("nearest", "linear"))
+    return cv2.INTER_NEAREST if name == "nearest" else cv2.INTER_LINEAR
+
+
+class Twin:
+    """The twin of the paper's test room, built from the ``sim`` and ``camera`` config groups."""
+
+    def __init__(
+        self, sim: Mapping[str, Any], camera: Mapping[str, Any], quality: str | None = None
+    ) -> None:
+        self.cfg = sim
+        self.quality = str(quality or sim.get("quality", "low"))
+        check_choice("sim.quality", self.quality, QUALITIES)
+        self.q = sim["qualities"][self.quality]
+        self.intr = Intrinsics.from_hfov(
+            int(camera["width"]), int(camera["height"]), float(camera["hfov_deg"])
+        )
+        if self.intr.width < 16 or self.intr.height < 16:
+            raise ConfigError(
+                f"camera.width/height={self.intr.width}x{self.intr.height} is too small (min 16)."
+            )
+        self.near, self.far = float(camera.get("near", 0.02)), float(camera.get("far", 30.0))
+        self.gimbal_deg = 45.0
+        self.set_gimbal(float(camera.get("gimbal_deg", 45.0)))
+        car = sim["car"]
+        room = sim["room"]
+        self.geo = RoomGeometry(
+            tuple(room["carpet_size"]), tuple(room["size"]), float(room["height"])
+        )
+        self.scene = Scene(
+            str(car["urdf"]),
+            float(car["scale"]),
+            float(car.get("yaw_deg", 0.0)),
+            int(sim.get("distractors", 0)),
+            int(sim.get("seed", 0)),
+            self.geo.carpet_size,
+        )
+        self._renderer = self._pick_renderer(str(sim.get("renderer", "tiny")))
+        seed = int(sim.get("seed", 0))
+        ppm = float(self.q["texture_ppm"])
+        self.textures = (
+            carpet_texture(
+                str(sim["carpet"]["style"]),
+                int(sim["carpet"].get("seed", seed)),
+                self.geo.carpet_size,
+                ppm,
+            ),
+            floor_texture(seed, pixels_per_m=ppm / 2),
+            wall_texture(seed, pixels_per_m=ppm / 3),
+        )
+        lt = self.q["lighting"]
+        self.lighting = Lighting(
+            ambient=float(lt["ambient"]),
+            diffuse=float(lt["diffuse"]),
+            light_pos=tuple(lt.get("position", (0.3, -0.4, 2.8))),
+            tint=tuple(lt.get("tint", (1.0, 1.0, 1.0))),
+            shadow_strength=float(self.q.get("floor_shadow", 0.0)),
+        )
+        car_fp = ((0.0, 0.0), self.scene.car.half_length, self.scene.car.half_width)
+        self.room = RoomRenderer(
+            self.geo,
+            *self.textures,
+            self.lighting,
+            ppm,
+            car_fp,
+            _interp(str(self.q["interpolation"])),
+        )
+
+    # -- configuration --------------------------------------------------------------------------
+    def set_gimbal(self, pitch_deg: float) -> None:
+        """Tilt the gimbal to ``pitch_deg`` below the horizon (30–90°)."""
+        check_range("camera.gimbal_deg", pitch_deg, *GIMBAL_RANGE_DEG)
+        self.gimbal_deg = float(pitch_deg)
+
+    def _pick_renderer(self, name: str) -> int:
+        check_choice("sim.renderer", name, RENDERERS)
+        if name == "tiny":
+            return pb.ER_TINY_RENDERER
+        egl = pkgutil.get_loader("eglRenderer")
+        if egl is not None:
+            try:
+                plugin = pb.loadPlugin(
+                    egl.get_filename(), "_eglRendererPlugin", physicsClientId=self.scene.client
+                )
+                if plugin >= 0:
+                    log.info("using pybullet's EGL renderer")
+                    return pb.ER_BULLET_HARDWARE_OPENGL
+            except pb.error:
+                pass
+        if name == "egl":
+            raise ConfigError(
+                "sim.renderer=egl but pybullet's EGL plugin could not load (no EGL/Mesa here); use sim.renderer=tiny or auto."
+            )
+        return pb.ER_TINY_RENDERER
+
+    @property
+    def car(self) -> dict[str, float]:
+        return {"x": 0.0, "y": 0.0, "yaw": self.scene.car_yaw}
+
+    def camera_pose(
+        self, x: float, y: float, z: float, yaw: float
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Camera position and world-from-camera rotation for a drone pose (gimbal-stabilised)."""
+        off = np.asarray(self.cfg.get("camera_offset", (0.0, 0.0, 0.0)), float)
+        c, s = math.cos(yaw), math.sin(yaw)
+        pos = np.array([x + c * off[0] - s * off[1], y + s * off[0] + c * off[1], z + off[2]])
+        return pos, camera_rotation(yaw, math.radians(self.gimbal_deg))
+
+    # -- rendering ------------------------------------------------------------------------------
+    def render(self, x: float, y: float, z: float, yaw: float, rgb: bool = True) -> Frame:
+        """Render the view of a drone at (x, y, z, yaw) with ground truth."""
+        cam_pos, R = self.camera_pose(x, y, z, yaw)  # noqa: N806
+        ss = int(self.q.get("supersample", 1)) if rgb else 1
+        intr = self.intr.scaled(ss) if ss > 1 else self.intr
+        light = dict(self.q["lighting"])
+        obj_rgb, obj_depth, seg = self.scene.render(intr, cam_pos, R, self.near, self.far, light)
+        part = self._part_map(seg, obj_depth, intr, cam_pos, R)
+        depth = np.where(seg >= 0, obj_depth, np.float32(np.inf))
+        image = None
+        if rgb:
+            # objects stand inside the room, so they always cover it
+            image = self.room.render(intr, cam_pos, R)
+            obj = seg >= 0
+            image[obj] = obj_rgb[obj]
+        if ss > 1:
+            part = _downsample_parts(part, ss)
+            image = cv2.resize(
+                image, (self.intr.width, self.intr.height), interpolation=cv2.INTER_AREA
+            )
+            depth = depth[ss // 2 :: ss, ss // 2 :: ss]
+        return Frame(
+            rgb=image,
+            part=part,
+            depth=depth,
+            intr=self.intr,
+            cam_pos=cam_pos,
+            R_wc=R,
+            gimbal_deg=self.gimbal_deg,
+            drone={"x": x, "y": y, "z": z, "yaw": yaw},
+            car=self.car,
+        )
+
+    def _part_map(
+        self,
+        seg: np.ndarray,
+        depth: np.ndarray,
+        intr: Intrinsics,
+        cam_pos: np.ndarray,
+        R: np.ndarray,
+    ) -> np.ndarray:  # noqa: N803
+        """Front/back labels of the car's pixels: unproject, move into the car frame, split at x = 0."""
+        part = np.zeros(seg.shape, np.uint8)
+        v, u = np.nonzero(seg == self.scene.car.uid)
+        if v.size == 0:
+            return part
+        cam = intr.unproject(np.stack([u + 0.5, v + 0.5], 1), depth[v, u])
+        world = cam @ R.T + cam_pos
+        cy, sy = math.cos(self.scene.car_yaw), math.sin(self.scene.car_yaw)
+        x_car = world[:, 0] * cy + world[:, 1] * sy
+        part[v, u] = np.where(x_car >= 0.0, PART_FRONT, PART_BACK)
+        return part
+
+    def close(self) -> None:
+        self.scene.close()
+
+    def __enter__(self) -> Twin:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def _downsample_parts(part: np.ndarray, ss: int) -> np.ndarray:
+    """Majority vote per ss×ss block: car if ≥ half the samples are car; front if front ≥ back."""
+    h, w = part.shape[0] // ss, part.shape[1] // ss
+    blocks = part[: h * ss, : w * ss].reshape(h, ss, w, ss)
+    front = (blocks == PART_FRONT).sum(axis=(1, 3))
+    back = (blocks == PART_BACK).sum(axis=(1, 3))
+    car = 2 * (front + back) >= ss * ss
+    return np.where(car, np.where(front >= back, PART_FRONT, PART_BACK), 0).astype(np.uint8)

@@ -1,0 +1,56 @@
+"""Shared fixtures: configs loaded from conf/ and small twins (tiny resolutions keep tests fast)."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from omegaconf import OmegaConf
+
+ROOT = Path(__file__).resolve().parents[1]
+CONF = ROOT / "conf"
+
+
+def load_conf(group: str, name: str) -> dict:
+    return OmegaConf.to_container(OmegaConf.load(CONF / group / f"{name}.yaml"), resolve=True)
+
+
+@pytest.fixture(scope="session")
+def sim_cfg() -> dict:
+    return load_conf("sim", "twin")
+
+
+@pytest.fixture(scope="session")
+def camera_cfg() -> dict:
+    return load_conf("camera", "anafi")
+
+
+@pytest.fixture(scope="session")
+def drone_cfg() -> dict:
+    return load_conf("drone", "anafi")
+
+
+@pytest.fixture(scope="session")
+def twin(sim_cfg, camera_cfg):
+    from nser.sim.twin import Twin
+
+    t = Twin(sim_cfg, camera_cfg, quality="low")
+    yield t
+    t.close()
+
+
+def run_job(job: str, *overrides: str, timeout: int = 600) -> subprocess.CompletedProcess:
+    """Run ``python -m nser.<job> overrides...`` as a user would; returns the completed process."""
+    env = dict(os.environ)
+    env.setdefault("HYDRA_FULL_ERROR", "0")
+    return subprocess.run(
+        [sys.executable, "-m", f"nser.{job}", *overrides],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        env=env,
+    )
