@@ -6,3 +6,5 @@ generate:
   val_runs: 16
   frames_per_run: 74
   record_every: 2
+eval:
+  runs_per_pose: 100     # the paper: 100 runs per start pose (800 flights)

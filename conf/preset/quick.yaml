@@ -5,3 +5,5 @@ generate:
   train_runs: 8
   val_runs: 2
   frames_per_run: 30
+eval:
+  runs_per_pose: 2

@@ -1,0 +1,2 @@
+# The embedded digital twin, on simulated time.
+name: twin

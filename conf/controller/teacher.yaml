@@ -1,0 +1,16 @@
+# NSER-IBVS teacher: ordered oriented-box keypoints → reduced IBVS law → PCMD (DESIGN §3–§4).
+name: teacher
+ibvs:
+  mode: reduced              # reduced (the paper's 3-DOF law) | classical (6-DOF, executable part)
+  depth_model: ground_plane  # ground_plane (true depth of ground points from altitude and gimbal) | constant (authors': Z = z0·sqrt(1 + x² + y²))
+  z0: 1.0
+  gains:
+    far: [0.75, 0.75, 0.345]   # λ for (vx, vy, wz)
+    near: [0.5, 0.5, 0.1]      # when ‖s* − s‖ < switch_px (at 640 px width)
+    switch_px: 60
+commands:
+  max_speed: 2.0             # m/s at 100 % (authors' scale constant)
+  max_yaw_rate_deg: 60.0     # deg/s at 100 %
+  yaw_dead_zone: 4           # % (authors: 8; it dead-locks the front poses in a clean twin)
+  rounding: symmetric        # symmetric | ceil (authors')
+  bounds: [100, 100, 100]    # |roll|, |pitch|, |yaw| clamps (%)

@@ -1,0 +1,12 @@
+# The closed loop (DESIGN §4): rates and the paper's termination rules.
+gimbal_deg: 45
+frame_period_s: 0.06666666666666667   # 30 fps stream processed every other frame
+command_duration_s: 0.15               # each command lasts 0.15 s
+termination:
+  timeout_s: 75
+  window: 5              # last 5 processed frames
+  soft_px: 80            # at 640 px width (scaled with the image width)
+  hard_px: 40
+  hold_s: 3
+  student_cmd_abs: 1
+  lost_timeout_s: 10

@@ -1,0 +1,25 @@
+# python -m nser.fly: one closed-loop flight
+defaults:
+  - sim: twin
+  - camera: anafi
+  - drone: anafi
+  - backend: twin
+  - controller: teacher
+  - perception: oracle
+  - flight: default
+  - _self_
+  - preset: default
+  - override hydra/job_logging: nser
+
+fly:
+  pose: up_left      # one of the 8 start poses (conf/sim/twin.yaml) or goal
+  seed: 0            # jitter of the start pose
+  video: false       # write an annotated flight.mp4
+goal:
+  file: null         # goal keypoints JSON; null = capture from the twin's goal pose
+
+hydra:
+  run:
+    dir: outputs/fly/${now:%Y-%m-%d_%H-%M-%S}
+  job:
+    chdir: false

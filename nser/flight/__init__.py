@@ -1,0 +1,1 @@
+"""The closed loop shared by every backend and controller: perceive → command → send."""

@@ -1,0 +1,97 @@
+"""Controllers the flight loop can fly with: frame → PCMD.
+
+- :class:`TeacherController` — NSER-IBVS: perception → ordered keypoints → IBVS law → PCMD.
+- the student (frame → CNN → PCMD) is built by :func:`build_controller` from ``controller=student``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from nser.core.errors import ConfigError, check_choice
+from nser.geometry.camera import Intrinsics
+from nser.ibvs.commands import CommandConfig
+from nser.ibvs.law import GainSchedule, IBVSController
+from nser.perception.base import Observation, Perception, PerceptionResult
+
+
+@dataclass
+class Decision:
+    """What a controller decided for one frame (logged by the loop)."""
+
+    pcmd: np.ndarray  # int (3,) roll, pitch, yaw %
+    v: np.ndarray  # law output (vx, vy, wz) or the student's de-normalised output
+    keypoints: np.ndarray | None
+    error: np.ndarray | None
+    error_norm: float | None
+    cond: float | None
+    valid: bool
+    reason: str = "ok"
+
+
+def command_config(c: Mapping[str, Any]) -> CommandConfig:
+    try:
+        return CommandConfig(
+            max_speed=float(c["max_speed"]), max_yaw_rate_deg=float(c["max_yaw_rate_deg"]),
+            yaw_dead_zone=float(c["yaw_dead_zone"]), rounding=str(c["rounding"]),
+            bounds=tuple(int(b) for b in c["bounds"]),
+        )
+    except ValueError as exc:
+        raise ConfigError(f"controller.commands: {exc}") from exc
+
+
+class TeacherController:
+    """NSER-IBVS (or the classical 6-DOF law) over a perception."""
+
+    termination_rule = "teacher"
+
+    def __init__(self, perception: Perception, intr: Intrinsics, goal: np.ndarray, cfg: Mapping[str, Any], altitude: float, gimbal_deg: float) -> None:
+        self.perception = perception
+        self.needs_rgb = perception.needs_rgb
+        ib = cfg["ibvs"]
+        try:
+            self.law = IBVSController(
+                intr, np.asarray(goal, float), mode=str(ib["mode"]), depth_model=str(ib["depth_model"]),
+                gains=GainSchedule(tuple(ib["gains"]["far"]), tuple(ib["gains"]["near"]), float(ib["gains"]["switch_px"])),
+                command_cfg=command_config(cfg["commands"]), z0=float(ib.get("z0", 1.0)),
+                height=altitude, pitch_down=math.radians(gimbal_deg),
+            )
+        except ValueError as exc:
+            raise ConfigError(f"controller.ibvs: {exc}") from exc
+        self.last: PerceptionResult | None = None
+
+    def reset(self) -> None:
+        self.perception.reset()
+
+    def __call__(self, obs: Observation) -> Decision:
+        res = self.perception(obs)
+        self.last = res
+        step = self.law.compute(res.keypoints)
+        return Decision(step.pcmd, step.v, res.keypoints, step.error, step.error_norm, step.cond, step.valid, step.reason)
+
+
+def build_perception(cfg: Mapping[str, Any], intr: Intrinsics) -> Perception:
+    name = str(cfg["name"])
+    check_choice("perception", name, ("oracle", "learned"))
+    if name == "oracle":
+        from nser.perception.oracle import OraclePerception
+
+        return OraclePerception(intr.width, float(cfg.get("min_car_pixels", 60)))
+    from nser.perception.learned import LearnedPerception
+
+    return LearnedPerception.from_config(cfg, intr)
+
+
+def build_controller(cfg: Mapping[str, Any], perception: Perception | None, intr: Intrinsics, goal: np.ndarray | None, altitude: float, gimbal_deg: float):
+    name = str(cfg["name"])
+    check_choice("controller", name, ("teacher", "student"))
+    if name == "teacher":
+        return TeacherController(perception, intr, goal, cfg, altitude, gimbal_deg)
+    from nser.flight.student_controller import StudentController
+
+    return StudentController.from_config(cfg, intr)

@@ -1,0 +1,101 @@
+"""One loop for every backend and controller: take-off/hover, gimbal tilt, then per processed
+frame perceive → command → send, until a termination rule fires; then land.
+
+Rates (DESIGN §4): the 30 fps stream is processed every other frame (``frame_period_s`` ≈ 1/15 s)
+and each command lasts ``command_duration_s`` = 0.15 s (it expires into a hover if no new command
+arrives). A lost target gives a zero command (hover) while the timers keep running. A ``monitor``
+perception (the oracle in the twin) measures the image error of any controller for the metrics.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from nser.flight.termination import Termination, TerminationConfig
+from nser.perception.base import Perception
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class FlightResult:
+    status: str
+    rows: list[dict[str, Any]] = field(default_factory=list)
+    start: dict[str, float] = field(default_factory=dict)
+    error: str | None = None
+
+
+def _kp_cols(prefix: str, kp: np.ndarray | None) -> dict[str, float]:
+    out = {}
+    for i in range(4):
+        for j, ax in enumerate("uv"):
+            out[f"{prefix}{ax}{i}"] = float(kp[i, j]) if kp is not None else np.nan
+    return out
+
+
+def fly(
+    backend,
+    controller,
+    goal: np.ndarray,
+    flight: Mapping[str, Any],
+    pose: str,
+    seed: int,
+    monitor: Perception | None = None,
+    video: Path | None = None,
+) -> FlightResult:
+    """Fly one closed-loop flight from start pose ``pose``; returns per-frame rows and status."""
+    term = Termination(TerminationConfig(**dict(flight["termination"])), controller.termination_rule, backend.intr.width)
+    backend.start(pose, seed, float(flight["gimbal_deg"]))
+    controller.reset()
+    if monitor is not None:
+        monitor.reset()
+    period, duration = float(flight["frame_period_s"]), float(flight["command_duration_s"])
+    need_rgb = bool(controller.needs_rgb or video is not None)
+    writer = None
+    if video is not None:
+        from nser.report.video import VideoWriter
+
+        writer = VideoWriter(video, backend.intr, fps=1.0 / period)
+    rows: list[dict[str, Any]] = []
+    status, err = None, None
+    s0 = backend.state()
+    try:
+        while status is None:
+            obs = backend.observe(rgb=need_rgb)
+            d = controller(obs)
+            backend.send(d.pcmd, duration)
+            mon = monitor(obs) if monitor is not None else None
+            kp_m = mon.keypoints if mon is not None else d.keypoints
+            err_m = None if kp_m is None else float(np.linalg.norm((goal - kp_m).reshape(-1)))
+            found = kp_m is not None if monitor is not None else d.valid
+            status = term.update(obs.t, d.error_norm if controller.termination_rule == "teacher" else err_m, d.pcmd, found=found)
+            st = backend.state()
+            row = {
+                "t": obs.t, "x": st["x"], "y": st["y"], "z": st["z"], "yaw": st["yaw"], "distance": st.get("distance", np.nan),
+                "cmd_roll": int(d.pcmd[0]), "cmd_pitch": int(d.pcmd[1]), "cmd_yaw": int(d.pcmd[2]),
+                "v_x": float(d.v[0]), "v_y": float(d.v[1]), "w_z": float(d.v[2]),
+                "valid": bool(d.valid), "reason": d.reason,
+                "ctrl_error_px": np.nan if d.error_norm is None else float(d.error_norm),
+                "cond": np.nan if d.cond is None else float(d.cond),
+                "error_px": np.nan if err_m is None else err_m,
+                **_kp_cols("kp_", kp_m), **_kp_cols("goal_", goal),
+            }
+            rows.append(row)
+            if writer is not None:
+                writer.write(obs.rgb, kp_m, goal, row)
+            if status is None:
+                backend.advance(period)
+    except Exception as exc:  # land safely on any error, and report it
+        log.exception("flight failed")
+        status, err = "error", f"{type(exc).__name__}: {exc}"
+    finally:
+        backend.land()
+        if writer is not None:
+            writer.close()
+    return FlightResult(status, rows, {"x": s0["x"], "y": s0["y"], "yaw": s0["yaw"]}, err)

@@ -1,0 +1,60 @@
+"""Build a flight session from config: backend, perception, goal features, controller, monitor.
+Shared by ``nser.fly`` and ``nser.evaluate`` (and its worker processes)."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from nser.core.errors import check_choice
+from nser.flight.controllers import build_controller, build_perception
+from nser.flight.goal import capture_goal, load_goal
+
+
+@dataclass
+class Session:
+    backend: Any
+    controller: Any
+    goal: np.ndarray
+    monitor: Any
+    goal_source: str
+
+
+def build_backend(cfg: Mapping[str, Any]):
+    name = str(cfg["backend"]["name"])
+    check_choice("backend", name, ("twin", "olympe"))
+    if name == "twin":
+        from nser.flight.backends import TwinBackend
+
+        return TwinBackend(cfg["sim"], cfg["camera"], cfg["drone"])
+    from nser.flight.olympe_backend import OlympeBackend
+
+    return OlympeBackend.from_config(cfg)
+
+
+def build_session(cfg: Mapping[str, Any]) -> Session:
+    """``cfg`` is the resolved job config as a plain dict."""
+    backend = build_backend(cfg)
+    intr = backend.intr
+    gimbal = float(cfg["flight"]["gimbal_deg"])
+    is_teacher = str(cfg["controller"]["name"]) == "teacher"
+    perception = build_perception(cfg["perception"], intr) if is_teacher else None
+    goal_file = cfg.get("goal", {}).get("file")
+    if goal_file:
+        goal, source = load_goal(Path(goal_file), intr), str(goal_file)
+    else:
+        # capture from the twin's goal pose with the same perception (oracle for the student)
+        cap = perception or build_perception({"name": "oracle"}, intr)
+        goal, source = capture_goal(backend, cap, gimbal), "captured"
+    altitude = float(cfg["drone"]["altitude"])
+    controller = build_controller(cfg["controller"], perception, intr, goal, altitude, gimbal)
+    monitor = None
+    if getattr(backend, "clock", "") == "sim":
+        from nser.perception.oracle import OraclePerception
+
+        monitor = OraclePerception(intr.width)
+    return Session(backend, controller, goal, monitor, source)
