@@ -49,10 +49,22 @@ def fly_one(cfg: dict, pose: str, k: int, flights_dir: str) -> dict:
     seed = run_seed(int(cfg["eval"]["seed"]), pose, k)
     name = flight_name(pose, k)
     video = Path(flights_dir) / f"{name}.mp4" if cfg["eval"]["video"] else None
-    res = fly(s.backend, s.controller, s.goal, cfg["flight"], pose, seed, monitor=s.monitor, video=video)
+    res = fly(
+        s.backend, s.controller, s.goal, cfg["flight"], pose, seed, monitor=s.monitor, video=video
+    )
     df = pd.DataFrame(res.rows)
-    atomic_write_text(Path(flights_dir) / f"{name}.csv", df.to_csv(index=False, float_format="%.6g"))
-    summary = {"pose": pose, "run": k, "seed": seed, "frames": len(df), "start": res.start, "error": res.error, **flight_metrics(df, res.status)}
+    atomic_write_text(
+        Path(flights_dir) / f"{name}.csv", df.to_csv(index=False, float_format="%.6g")
+    )
+    summary = {
+        "pose": pose,
+        "run": k,
+        "seed": seed,
+        "frames": len(df),
+        "start": res.start,
+        "error": res.error,
+        **flight_metrics(df, res.status),
+    }
     write_json(Path(flights_dir) / f"{name}.json", summary)  # last: marks the flight done
     return summary
 
@@ -63,7 +75,9 @@ def run(cfg: DictConfig, out: Path) -> dict:
     poses = list(e["poses"])
     unknown = [p for p in poses if p not in c["sim"]["poses"]]
     if unknown:
-        raise ConfigError(f"eval.poses has unknown poses {unknown}; known poses: {', '.join(c['sim']['poses'])}.")
+        raise ConfigError(
+            f"eval.poses has unknown poses {unknown}; known poses: {', '.join(c['sim']['poses'])}."
+        )
     if int(e["runs_per_pose"]) < 1:
         raise ConfigError(f"eval.runs_per_pose={e['runs_per_pose']!r} must be >= 1.")
     flights_dir = out / "flights"
@@ -83,8 +97,17 @@ def run(cfg: DictConfig, out: Path) -> dict:
     todo = [j for j in jobs if j not in done]
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn
 
-    with Progress("[progress.description]{task.description}", BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(), disable=not e["progress"]) as bar:
-        task = bar.add_task(f"evaluate {c['controller']['name']}/{c['perception']['name']}: {len(todo)} flights ({len(done)} done)", total=len(todo))
+    with Progress(
+        "[progress.description]{task.description}",
+        BarColumn(),
+        MofNCompleteColumn(),
+        TimeElapsedColumn(),
+        disable=not e["progress"],
+    ) as bar:
+        task = bar.add_task(
+            f"evaluate {c['controller']['name']}/{c['perception']['name']}: {len(todo)} flights ({len(done)} done)",
+            total=len(todo),
+        )
         workers = min(int(e["workers"]), max(1, len(todo)))
         if workers <= 1:
             for p, k in todo:
@@ -97,20 +120,38 @@ def run(cfg: DictConfig, out: Path) -> dict:
                     done[futs[fut]] = fut.result()
                     bar.advance(task)
     flights = [done[j] for j in jobs]
-    doc = metrics_document(flights, c["controller"]["name"], c["perception"]["name"], poses,
-                           ibvs_mode=c["controller"].get("ibvs", {}).get("mode"), runs_per_pose=int(e["runs_per_pose"]),
-                           car_size_m=car_size, goal_points=s.goal.tolist())
+    doc = metrics_document(
+        flights,
+        c["controller"]["name"],
+        c["perception"]["name"],
+        poses,
+        ibvs_mode=c["controller"].get("ibvs", {}).get("mode"),
+        runs_per_pose=int(e["runs_per_pose"]),
+        car_size_m=car_size,
+        goal_points=s.goal.tolist(),
+    )
     write_json(out / "metrics.json", doc)
     report(out, doc, c)
     m = doc["mean"]
-    log.info("success %.0f %%, error %.1f px, IoU %.3f", 100 * m["success_rate"], m["error_px"] or float("nan"), m["iou"] or float("nan"))
+    log.info(
+        "success %.0f %%, error %.1f px, IoU %.3f",
+        100 * m["success_rate"],
+        m["error_px"] or float("nan"),
+        m["iou"] or float("nan"),
+    )
     return {"metrics_json": str(out / "metrics.json"), "mean": m, "objective": m["error_px"]}
 
 
 def report(out: Path, doc: dict, c: dict) -> None:
     """Table and plots of one evaluation folder."""
     label = f"{doc['controller']} ({doc['perception']})"
-    atomic_write_text(out / "table.md", f"# Evaluation: {label}\n\n" + table3([doc], [label]) + "\nStatus counts:\n\n" + status_table([doc], [label]))
+    atomic_write_text(
+        out / "table.md",
+        f"# Evaluation: {label}\n\n"
+        + table3([doc], [label])
+        + "\nStatus counts:\n\n"
+        + status_table([doc], [label]),
+    )
     logs: dict[str, list[pd.DataFrame]] = {p: [] for p in doc["poses"]}
     for f in sorted((out / "flights").glob("*.csv")):
         pose = f.stem.rsplit("_", 1)[0]
@@ -120,7 +161,14 @@ def report(out: Path, doc: dict, c: dict) -> None:
                 logs[pose].append(df)
     room, goal = c["sim"]["room"], c["sim"]["goal"]
     car = tuple(doc.get("car_size_m") or (0.23, 0.16))
-    trajectories_plot(logs, out / "trajectories.png", tuple(room["carpet_size"]), car, (goal["x"], goal["y"], goal["yaw_deg"]), title=f"Top-view trajectories — {label}")
+    trajectories_plot(
+        logs,
+        out / "trajectories.png",
+        tuple(room["carpet_size"]),
+        car,
+        (goal["x"], goal["y"], goal["yaw_deg"]),
+        title=f"Top-view trajectories — {label}",
+    )
     evolution_plot(logs, out / "evolution.png", title=f"Commands and error over time — {label}")
 
 

@@ -42,6 +42,10 @@ def twin(sim_cfg, camera_cfg):
     t.close()
 
 
+if str(ROOT / "tests") not in sys.path:
+    sys.path.insert(0, str(ROOT / "tests"))
+
+
 def run_job(job: str, *overrides: str, timeout: int = 600) -> subprocess.CompletedProcess:
     """Run ``python -m nser.<job> overrides...`` as a user would; returns the completed process."""
     env = dict(os.environ)

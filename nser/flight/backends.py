@@ -45,7 +45,13 @@ class TwinBackend:
 
     clock = "sim"
 
-    def __init__(self, sim: Mapping[str, Any], camera: Mapping[str, Any], drone: Mapping[str, Any], twin: Twin | None = None) -> None:
+    def __init__(
+        self,
+        sim: Mapping[str, Any],
+        camera: Mapping[str, Any],
+        drone: Mapping[str, Any],
+        twin: Twin | None = None,
+    ) -> None:
         self.sim_cfg = sim
         self.twin = twin or Twin(sim, camera)
         self.intr = self.twin.intr
@@ -63,10 +69,17 @@ class TwinBackend:
             p = Pose2D.from_cfg(self.sim_cfg["goal"])
         else:
             j = self.sim_cfg.get("jitter", {})
-            p = jitter(start_pose(pose, self.sim_cfg["poses"]), np.random.default_rng(seed), float(j.get("pos_std", 0.0)), float(j.get("yaw_std_deg", 0.0)))
+            p = jitter(
+                start_pose(pose, self.sim_cfg["poses"]),
+                np.random.default_rng(seed),
+                float(j.get("pos_std", 0.0)),
+                float(j.get("yaw_std_deg", 0.0)),
+            )
         self.start_pose = p
         self.twin.set_gimbal(gimbal_deg)
-        self.drone = KinematicDrone(self.params, DroneState(p.x, p.y, self.params.altitude, p.yaw), seed=seed)
+        self.drone = KinematicDrone(
+            self.params, DroneState(p.x, p.y, self.params.altitude, p.yaw), seed=seed
+        )
         self._cmd[:] = 0
         self._cmd_left = 0.0
         self.landed = False
@@ -102,7 +115,9 @@ class TwinBackend:
         """Ground-truth distance (m) and yaw error (deg) to the goal pose."""
         g = Pose2D.from_cfg(self.sim_cfg["goal"])
         s = self.drone.s
-        return math.hypot(s.x - g.x, s.y - g.y), math.degrees(math.atan2(math.sin(s.yaw - g.yaw), math.cos(s.yaw - g.yaw)))
+        return math.hypot(s.x - g.x, s.y - g.y), math.degrees(
+            math.atan2(math.sin(s.yaw - g.yaw), math.cos(s.yaw - g.yaw))
+        )
 
     def close(self) -> None:
         self.twin.close()

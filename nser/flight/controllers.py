@@ -37,8 +37,10 @@ class Decision:
 def command_config(c: Mapping[str, Any]) -> CommandConfig:
     try:
         return CommandConfig(
-            max_speed=float(c["max_speed"]), max_yaw_rate_deg=float(c["max_yaw_rate_deg"]),
-            yaw_dead_zone=float(c["yaw_dead_zone"]), rounding=str(c["rounding"]),
+            max_speed=float(c["max_speed"]),
+            max_yaw_rate_deg=float(c["max_yaw_rate_deg"]),
+            yaw_dead_zone=float(c["yaw_dead_zone"]),
+            rounding=str(c["rounding"]),
             bounds=tuple(int(b) for b in c["bounds"]),
         )
     except ValueError as exc:
@@ -50,16 +52,33 @@ class TeacherController:
 
     termination_rule = "teacher"
 
-    def __init__(self, perception: Perception, intr: Intrinsics, goal: np.ndarray, cfg: Mapping[str, Any], altitude: float, gimbal_deg: float) -> None:
+    def __init__(
+        self,
+        perception: Perception,
+        intr: Intrinsics,
+        goal: np.ndarray,
+        cfg: Mapping[str, Any],
+        altitude: float,
+        gimbal_deg: float,
+    ) -> None:
         self.perception = perception
         self.needs_rgb = perception.needs_rgb
         ib = cfg["ibvs"]
         try:
             self.law = IBVSController(
-                intr, np.asarray(goal, float), mode=str(ib["mode"]), depth_model=str(ib["depth_model"]),
-                gains=GainSchedule(tuple(ib["gains"]["far"]), tuple(ib["gains"]["near"]), float(ib["gains"]["switch_px"])),
-                command_cfg=command_config(cfg["commands"]), z0=float(ib.get("z0", 1.0)),
-                height=altitude, pitch_down=math.radians(gimbal_deg),
+                intr,
+                np.asarray(goal, float),
+                mode=str(ib["mode"]),
+                depth_model=str(ib["depth_model"]),
+                gains=GainSchedule(
+                    tuple(ib["gains"]["far"]),
+                    tuple(ib["gains"]["near"]),
+                    float(ib["gains"]["switch_px"]),
+                ),
+                command_cfg=command_config(cfg["commands"]),
+                z0=float(ib.get("z0", 1.0)),
+                height=altitude,
+                pitch_down=math.radians(gimbal_deg),
             )
         except ValueError as exc:
             raise ConfigError(f"controller.ibvs: {exc}") from exc
@@ -72,7 +91,16 @@ class TeacherController:
         res = self.perception(obs)
         self.last = res
         step = self.law.compute(res.keypoints)
-        return Decision(step.pcmd, step.v, res.keypoints, step.error, step.error_norm, step.cond, step.valid, step.reason)
+        return Decision(
+            step.pcmd,
+            step.v,
+            res.keypoints,
+            step.error,
+            step.error_norm,
+            step.cond,
+            step.valid,
+            step.reason,
+        )
 
 
 def build_perception(cfg: Mapping[str, Any], intr: Intrinsics) -> Perception:
@@ -87,7 +115,14 @@ def build_perception(cfg: Mapping[str, Any], intr: Intrinsics) -> Perception:
     return LearnedPerception.from_config(cfg, intr)
 
 
-def build_controller(cfg: Mapping[str, Any], perception: Perception | None, intr: Intrinsics, goal: np.ndarray | None, altitude: float, gimbal_deg: float):
+def build_controller(
+    cfg: Mapping[str, Any],
+    perception: Perception | None,
+    intr: Intrinsics,
+    goal: np.ndarray | None,
+    altitude: float,
+    gimbal_deg: float,
+):
     name = str(cfg["name"])
     check_choice("controller", name, ("teacher", "student"))
     if name == "teacher":

@@ -50,7 +50,11 @@ def fly(
     video: Path | None = None,
 ) -> FlightResult:
     """Fly one closed-loop flight from start pose ``pose``; returns per-frame rows and status."""
-    term = Termination(TerminationConfig(**dict(flight["termination"])), controller.termination_rule, backend.intr.width)
+    term = Termination(
+        TerminationConfig(**dict(flight["termination"])),
+        controller.termination_rule,
+        backend.intr.width,
+    )
     backend.start(pose, seed, float(flight["gimbal_deg"]))
     controller.reset()
     if monitor is not None:
@@ -74,17 +78,33 @@ def fly(
             kp_m = mon.keypoints if mon is not None else d.keypoints
             err_m = None if kp_m is None else float(np.linalg.norm((goal - kp_m).reshape(-1)))
             found = kp_m is not None if monitor is not None else d.valid
-            status = term.update(obs.t, d.error_norm if controller.termination_rule == "teacher" else err_m, d.pcmd, found=found)
+            status = term.update(
+                obs.t,
+                d.error_norm if controller.termination_rule == "teacher" else err_m,
+                d.pcmd,
+                found=found,
+            )
             st = backend.state()
             row = {
-                "t": obs.t, "x": st["x"], "y": st["y"], "z": st["z"], "yaw": st["yaw"], "distance": st.get("distance", np.nan),
-                "cmd_roll": int(d.pcmd[0]), "cmd_pitch": int(d.pcmd[1]), "cmd_yaw": int(d.pcmd[2]),
-                "v_x": float(d.v[0]), "v_y": float(d.v[1]), "w_z": float(d.v[2]),
-                "valid": bool(d.valid), "reason": d.reason,
+                "t": obs.t,
+                "x": st["x"],
+                "y": st["y"],
+                "z": st["z"],
+                "yaw": st["yaw"],
+                "distance": st.get("distance", np.nan),
+                "cmd_roll": int(d.pcmd[0]),
+                "cmd_pitch": int(d.pcmd[1]),
+                "cmd_yaw": int(d.pcmd[2]),
+                "v_x": float(d.v[0]),
+                "v_y": float(d.v[1]),
+                "w_z": float(d.v[2]),
+                "valid": bool(d.valid),
+                "reason": d.reason,
                 "ctrl_error_px": np.nan if d.error_norm is None else float(d.error_norm),
                 "cond": np.nan if d.cond is None else float(d.cond),
                 "error_px": np.nan if err_m is None else err_m,
-                **_kp_cols("kp_", kp_m), **_kp_cols("goal_", goal),
+                **_kp_cols("kp_", kp_m),
+                **_kp_cols("goal_", goal),
             }
             rows.append(row)
             if writer is not None:

@@ -59,7 +59,9 @@ class Termination:
             self._since[name] = t
         return t - self._since[name] >= self.cfg.hold_s - 1e-9
 
-    def update(self, t: float, error_norm: float | None, pcmd: np.ndarray, found: bool = True) -> str | None:
+    def update(
+        self, t: float, error_norm: float | None, pcmd: np.ndarray, found: bool = True
+    ) -> str | None:
         if self.t0 is None:
             self.t0 = t
         self.errors.append(error_norm)

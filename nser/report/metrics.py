@@ -73,7 +73,9 @@ def aggregate(flights: list[Mapping]) -> dict:
     return out
 
 
-def metrics_document(flights: list[Mapping], controller: str, perception: str, poses: list[str], **extra) -> dict:
+def metrics_document(
+    flights: list[Mapping], controller: str, perception: str, poses: list[str], **extra
+) -> dict:
     """The ``metrics.json`` document: per pose and overall."""
     per_pose = {p: aggregate([f for f in flights if f["pose"] == p]) for p in poses}
     return {

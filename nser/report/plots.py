@@ -59,7 +59,9 @@ def trajectories_plot(
     """
     groups = groups or {"": flights}
     fig, ax = plt.subplots(figsize=(7.5, 6.2))
-    ax.add_patch(Rectangle((-carpet[0] / 2, -carpet[1] / 2), carpet[0], carpet[1], color="#e9e4d8", zorder=0))
+    ax.add_patch(
+        Rectangle((-carpet[0] / 2, -carpet[1] / 2), carpet[0], carpet[1], color="#e9e4d8", zorder=0)
+    )
     ax.add_patch(Rectangle((-car[0] / 2, -car[1] / 2), car[0], car[1], color="#2f4f9f", zorder=3))
     ax.plot([car[0] / 2 - 0.02], [0], marker=">", color="red", ms=7, zorder=4)
     ax.plot([goal[0]], [goal[1]], marker="*", color="gold", mec="k", ms=18, zorder=6, label="goal")
@@ -74,11 +76,25 @@ def trajectories_plot(
             xy = np.stack([resample(df, ["x", "y"]) for df in runs])  # (runs, n, 2)
             mean, std = xy.mean(0), xy.std(0)
             r = np.sqrt((std**2).sum(1) / 2)
-            band = unary_union([Point(p).buffer(max(ri, 1e-3)) for p, ri in zip(mean, r, strict=True)])
+            band = unary_union(
+                [Point(p).buffer(max(ri, 1e-3)) for p, ri in zip(mean, r, strict=True)]
+            )
             for poly in getattr(band, "geoms", [band]):
-                ax.add_patch(MplPolygon(np.asarray(poly.exterior.coords), color=cols[pi], alpha=0.15, lw=0, zorder=1))
+                ax.add_patch(
+                    MplPolygon(
+                        np.asarray(poly.exterior.coords), color=cols[pi], alpha=0.15, lw=0, zorder=1
+                    )
+                )
             name = pose if gi == 0 else None
-            ax.plot(mean[:, 0], mean[:, 1], styles[gi % 4], color=cols[pi], lw=1.8, zorder=5, label=f"{name} {label}".strip() if name else None)
+            ax.plot(
+                mean[:, 0],
+                mean[:, 1],
+                styles[gi % 4],
+                color=cols[pi],
+                lw=1.8,
+                zorder=5,
+                label=f"{name} {label}".strip() if name else None,
+            )
             ax.plot(*xy[:, 0].mean(0), "o", color=cols[pi], mec="k", ms=7, zorder=6)
     if len(groups) > 1:
         for gi, label in enumerate(groups):
@@ -94,9 +110,16 @@ def trajectories_plot(
     return _save(fig, path)
 
 
-def evolution_plot(flights: Mapping[str, list[pd.DataFrame]], path: Path, title: str = "", bin_s: float = 0.25) -> Path:
+def evolution_plot(
+    flights: Mapping[str, list[pd.DataFrame]], path: Path, title: str = "", bin_s: float = 0.25
+) -> Path:
     """Commands and error norm over time from tracking start: mean ± std across runs, per pose."""
-    panels = [("cmd_roll", "roll (%)"), ("cmd_pitch", "pitch (%)"), ("cmd_yaw", "yaw (%)"), ("error_px", "error norm (px)")]
+    panels = [
+        ("cmd_roll", "roll (%)"),
+        ("cmd_pitch", "pitch (%)"),
+        ("cmd_yaw", "yaw (%)"),
+        ("error_px", "error norm (px)"),
+    ]
     fig, axes = plt.subplots(len(panels), 1, figsize=(8, 9), sharex=True)
     cols = _colors(len(flights))
     for pi, (pose, runs) in enumerate(flights.items()):

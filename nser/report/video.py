@@ -21,10 +21,14 @@ def annotate(rgb: np.ndarray, kp: np.ndarray | None, goal: np.ndarray, row: dict
         cv2.polylines(img, [p], True, (0, 0, 230), s)
         cv2.line(img, tuple(p[0]), tuple(p[1]), (0, 0, 255), 2 * s)
         for i, q in enumerate(p):
-            cv2.putText(img, str(i), tuple(q), cv2.FONT_HERSHEY_SIMPLEX, 0.3 * s, (255, 255, 255), 1)
+            cv2.putText(
+                img, str(i), tuple(q), cv2.FONT_HERSHEY_SIMPLEX, 0.3 * s, (255, 255, 255), 1
+            )
     err = row.get("error_px", np.nan)
     txt = f"t={row['t']:.1f}s err={err:.0f}px cmd=({row['cmd_roll']},{row['cmd_pitch']},{row['cmd_yaw']})"
-    cv2.putText(img, txt, (4, 12 * s), cv2.FONT_HERSHEY_SIMPLEX, 0.35 * s, (255, 255, 255), 1, cv2.LINE_AA)
+    cv2.putText(
+        img, txt, (4, 12 * s), cv2.FONT_HERSHEY_SIMPLEX, 0.35 * s, (255, 255, 255), 1, cv2.LINE_AA
+    )
     return img
 
 
@@ -33,7 +37,9 @@ class VideoWriter:
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self.tmp = self.path.with_name(f".{self.path.stem}.tmp{os.getpid()}{self.path.suffix}")
-        self.w = cv2.VideoWriter(str(self.tmp), cv2.VideoWriter_fourcc(*"mp4v"), float(fps), (intr.width, intr.height))
+        self.w = cv2.VideoWriter(
+            str(self.tmp), cv2.VideoWriter_fourcc(*"mp4v"), float(fps), (intr.width, intr.height)
+        )
         self.n = 0
 
     def write(self, rgb: np.ndarray | None, kp, goal, row) -> None:
