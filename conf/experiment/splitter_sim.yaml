@@ -1,0 +1,29 @@
+# @package _global_
+# The mask splitter on the twin's part maps (and annotated real frames in the same run format)
+task: splitter
+experiment_name: splitter_sim
+data:
+  root: data/twin/default     # a dataset root from nser.generate (train/val runs by meta split)
+  extra_train: []             # more run folders / roots, e.g. annotated real runs
+  batch_size: 8
+  num_workers: 2
+  augment: true
+model:
+  lr: 1.0e-3
+  weight_decay: 0.0
+  dropout: 0.1
+  input_mode: roi             # roi (crop around the car mask, ≈ 10× cheaper) | full (the paper's)
+  roi_size: 128
+  roi_margin: 0.15
+  full_size: [180, 320]       # full mode: frames resized to [H, W] for training and inference
+  schedule:                   # per-part BCE first, the constraints ramped in over warmup_epochs
+    bce: 1.0
+    partition: [0.0, 1.0]
+    overlap: [0.0, 0.5]
+    coverage: [0.0, 0.5]
+    warmup_epochs: 5
+trainer:
+  max_epochs: 15
+monitor: val/iou_parts
+eval:
+  max_frames: 300

@@ -1,0 +1,21 @@
+# @package _global_
+# YOLO11n-seg on the twin's YOLO-seg export (python -m nser.generate writes <root>/dataset.yaml)
+task: yolo
+experiment_name: yolo_sim
+data:
+  root: data/twin/default
+yolo:
+  weights: null          # null: build from yolo11n-seg.yaml (offline); or a .pt file to start from
+  imgsz: 320
+  epochs: 40
+  batch: 16
+  device: cpu            # cpu | 0 | 0,1 (ultralytics device string)
+  workers: 2
+  mosaic: 1.0
+  close_mosaic: 5
+  amp: true              # used on CUDA only
+  patience: 50
+  resume: true
+  eval:
+    max_frames: 300      # held-out (val) frames for the car-mask IoU
+    conf: 0.75

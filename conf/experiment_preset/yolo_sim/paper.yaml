@@ -1,0 +1,9 @@
+# @package _global_
+data:
+  root: data/twin/paper
+yolo:
+  imgsz: 640
+  epochs: 100
+  batch: 32
+  device: "0"
+  workers: 8

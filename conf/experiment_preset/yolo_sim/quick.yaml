@@ -1,0 +1,5 @@
+# @package _global_
+data:
+  root: data/twin/quick
+yolo:
+  epochs: 12

@@ -1,0 +1,20 @@
+# python -m nser.train experiment=<yolo_sim|splitter_sim|student_pretrain_sim|student_finetune_real>
+defaults:
+  - trainer: cpu
+  - logger: csv
+  - experiment: ???
+  - _self_
+  - preset: default
+  - optional experiment_preset@_global_: ${experiment}/${preset}
+  - override hydra/job_logging: nser
+
+seed: 0
+
+hydra:
+  run:
+    dir: outputs/train/${experiment_name}/${now:%Y-%m-%d_%H-%M-%S}
+  sweep:
+    dir: outputs/multirun/${experiment_name}/${now:%Y-%m-%d_%H-%M-%S}
+    subdir: ${hydra:job.num}
+  job:
+    chdir: false

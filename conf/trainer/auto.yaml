@@ -1,0 +1,7 @@
+# Whatever accelerator is present (CUDA GPU when there is one), mixed precision on GPUs
+defaults:
+  - cpu
+  - _self_
+accelerator: auto
+devices: auto
+precision: 16-mixed

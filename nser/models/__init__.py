@@ -1,0 +1,1 @@
+"""Neural networks (nn.Modules), their losses and their LightningModules."""

@@ -1,0 +1,343 @@
+"""Mask splitter (paper §3.1, DESIGN §4): a small attention U-Net that splits the car mask into
+its front and back parts, its constraint loss with a weight schedule, and its LightningModule.
+
+The teacher needs the front/back split only to order the oriented box's corners, so what matters
+is the decision *inside* the car mask; the constraint terms (partition, overlap, coverage) push
+the two outputs to be a clean partition of that mask, so that thresholding them alone (without
+the inference-time argmax) already gives front + back = mask.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, fields
+from typing import Any
+
+import lightning as L
+import torch
+import torch.nn.functional as F
+from torch import Tensor, nn
+from torchmetrics import MeanMetric
+from torchmetrics.classification import BinaryJaccardIndex
+
+from nser.core.errors import ConfigError, check_choice, check_range
+from nser.data.splitter_data import INPUT_MODES
+
+CHANNELS = (32, 64, 128, 256)
+LOSS_TERMS = ("bce_front", "bce_back", "partition", "overlap", "coverage")
+
+
+class DoubleConv(nn.Sequential):
+    """(Conv3×3 → BN → ReLU) × 2, then channel dropout (active only where ``dropout`` > 0)."""
+
+    def __init__(self, c_in: int, c_out: int, dropout: float = 0.0) -> None:
+        super().__init__(
+            nn.Conv2d(c_in, c_out, 3, padding=1, bias=False),
+            nn.BatchNorm2d(c_out),
+            nn.ReLU(inplace=True),
+            nn.Conv2d(c_out, c_out, 3, padding=1, bias=False),
+            nn.BatchNorm2d(c_out),
+            nn.ReLU(inplace=True),
+            nn.Dropout2d(dropout),
+        )
+
+
+class MaskSplitter(nn.Module):
+    """4×H×W (RGB in [0, 1] + binary car mask) → 2 logits (front, back), 1,927,362 parameters.
+
+    Encoder DoubleConv 32-64-128-256 with max-pooling between (three downsamplings, so inputs are
+    zero-padded to a multiple of 8 and the output cropped back: any H, W works). The mask gates
+    the first image features, ``x1 = f(img) · (1 + sigmoid(conv3×3(mask)))``, so that features on
+    the car are amplified up to 2× while the rest keeps a path to the decoder (context helps to
+    tell front from back). Dropout sits in the two deepest encoder blocks and the first decoder
+    block, where most parameters are. The decoder upsamples with transposed convolutions and
+    concatenates the encoder's skip features.
+    """
+
+    def __init__(self, dropout: float = 0.1) -> None:
+        super().__init__()
+        c1, c2, c3, c4 = CHANNELS
+        self.inc = DoubleConv(3, c1)
+        self.mask_gate = nn.Conv2d(1, c1, 3, padding=1)
+        self.down1 = DoubleConv(c1, c2)
+        self.down2 = DoubleConv(c2, c3, dropout)
+        self.down3 = DoubleConv(c3, c4, dropout)
+        self.up1 = nn.ConvTranspose2d(c4, c3, 2, stride=2)
+        self.dec1 = DoubleConv(2 * c3, c3, dropout)
+        self.up2 = nn.ConvTranspose2d(c3, c2, 2, stride=2)
+        self.dec2 = DoubleConv(2 * c2, c2)
+        self.up3 = nn.ConvTranspose2d(c2, c1, 2, stride=2)
+        self.dec3 = DoubleConv(2 * c1, c1)
+        self.head = nn.Conv2d(c1, 2, 1)
+
+    def forward(self, x: Tensor) -> Tensor:
+        if x.ndim != 4 or x.shape[1] != 4:
+            raise ValueError(f"MaskSplitter expects B×4×H×W (RGB + mask), got {tuple(x.shape)}")
+        h, w = x.shape[-2:]
+        x = F.pad(x, (0, (-w) % 8, 0, (-h) % 8))
+        img, mask = x[:, :3], x[:, 3:4]
+        x1 = self.inc(img) * (1.0 + torch.sigmoid(self.mask_gate(mask)))
+        x2 = self.down1(F.max_pool2d(x1, 2))
+        x3 = self.down2(F.max_pool2d(x2, 2))
+        x4 = self.down3(F.max_pool2d(x3, 2))
+        y = self.dec1(torch.cat([self.up1(x4), x3], dim=1))
+        y = self.dec2(torch.cat([self.up2(y), x2], dim=1))
+        y = self.dec3(torch.cat([self.up3(y), x1], dim=1))
+        return self.head(y)[..., :h, :w]
+
+
+def count_parameters(model: nn.Module) -> int:
+    return sum(p.numel() for p in model.parameters())
+
+
+Weight = float | tuple[float, float]
+
+
+@dataclass(frozen=True)
+class LossSchedule:
+    """Loss weights by epoch: each is a constant or a (start, end) pair ramped linearly.
+
+    Training starts on the per-part BCE (the constraints of an untrained net are noise) and
+    shifts weight onto partition, overlap and coverage over ``warmup_epochs`` (paper: "emphasizing
+    individual mask accuracy, then gradually shifting toward stronger partition and overlap
+    constraints"). The ramp reaches its end value at epoch ``warmup_epochs`` (0-based) and stays.
+    """
+
+    bce: Weight = 1.0
+    partition: Weight = (0.0, 1.0)
+    overlap: Weight = (0.0, 0.5)
+    coverage: Weight = (0.0, 0.5)
+    warmup_epochs: int = 5
+
+    @classmethod
+    def from_config(cls, cfg: Mapping[str, Any] | LossSchedule | None) -> LossSchedule:
+        """Build from a plain dict (Hydra config); unknown keys and bad values → ConfigError."""
+        if cfg is None:
+            return cls()
+        if isinstance(cfg, LossSchedule):
+            return cfg
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(cfg) - known)
+        if unknown:
+            raise ConfigError(
+                f"model.schedule has unknown keys {unknown}; allowed: {sorted(known)}."
+            )
+        kw: dict[str, Any] = {}
+        for key, value in cfg.items():
+            if key == "warmup_epochs":
+                if int(value) != value or value < 0:
+                    raise ConfigError(
+                        f"model.schedule.warmup_epochs={value!r} must be a whole number >= 0."
+                    )
+                kw[key] = int(value)
+            else:
+                kw[key] = _weight(f"model.schedule.{key}", value)
+        return cls(**kw)
+
+    def weights(self, epoch: float) -> dict[str, float]:
+        """The weights {bce, partition, overlap, coverage} at ``epoch`` (0-based)."""
+        t = 1.0 if self.warmup_epochs <= 0 else min(max(epoch / self.warmup_epochs, 0.0), 1.0)
+        out = {}
+        for key in ("bce", "partition", "overlap", "coverage"):
+            w = getattr(self, key)
+            a, b = (w, w) if isinstance(w, int | float) else w
+            out[key] = float(a + (b - a) * t)
+        return out
+
+    def final(self) -> dict[str, float]:
+        """The end-of-ramp weights (validation uses them, so epochs compare on one scale)."""
+        return self.weights(float(max(self.warmup_epochs, 1)))
+
+
+def _weight(key: str, value: Any) -> Weight:
+    if isinstance(value, int | float) and not isinstance(value, bool):
+        pair = (float(value), float(value))
+    else:
+        try:
+            pair = tuple(float(v) for v in value)
+        except (TypeError, ValueError):
+            pair = ()
+        if len(pair) != 2:
+            raise ConfigError(f"{key}={value!r} must be a number or a [start, end] pair.")
+    for v in pair:
+        if v < 0:
+            raise ConfigError(f"{key}={value!r}: loss weights must be >= 0.")
+    return pair if pair[0] != pair[1] else pair[0]
+
+
+class SplitterLoss(nn.Module):
+    """Per-part BCE plus the partition constraints, each term a mean over every input pixel.
+
+    With p_f, p_b the sigmoids of the two logits and m the input mask (all B×H×W):
+
+    - ``bce_front``, ``bce_back``: BCE with logits of each part against its target;
+    - ``partition``: mean (p_f + p_b − m)², front + back must rebuild the input mask;
+    - ``overlap``: mean p_f · p_b, no pixel in both parts;
+    - ``coverage``: mean (p_f + p_b)·(1 − m) (nothing claimed outside the mask) plus
+      mean (1 − max(p_f, p_b))·m (no mask pixel left without a confident part). Partition alone
+      is satisfied by p_f = p_b = 0.5; the second half of coverage is what rules that out.
+
+    All terms are pixel means of the same input, so their sizes compare and the schedule weights
+    mean what they say; a perfect prediction makes the three constraint terms 0. The total is
+    ``bce·(bce_front + bce_back) + partition·partition + overlap·overlap + coverage·coverage``.
+    """
+
+    def forward(
+        self,
+        logits: Tensor,
+        target: Tensor,
+        mask: Tensor,
+        weights: Mapping[str, float] | None = None,
+    ) -> dict[str, Tensor]:
+        w = dict(weights) if weights is not None else LossSchedule().final()
+        m = mask[:, 0].to(logits.dtype)
+        tgt = target.to(logits.dtype)
+        lf, lb = logits[:, 0], logits[:, 1]
+        pf, pb = torch.sigmoid(lf), torch.sigmoid(lb)
+        terms = {
+            "bce_front": F.binary_cross_entropy_with_logits(lf, tgt[:, 0]),
+            "bce_back": F.binary_cross_entropy_with_logits(lb, tgt[:, 1]),
+            "partition": ((pf + pb - m) ** 2).mean(),
+            "overlap": (pf * pb).mean(),
+            "coverage": ((pf + pb) * (1 - m)).mean() + ((1 - torch.maximum(pf, pb)) * m).mean(),
+        }
+        terms["loss"] = (
+            w["bce"] * (terms["bce_front"] + terms["bce_back"])
+            + w["partition"] * terms["partition"]
+            + w["overlap"] * terms["overlap"]
+            + w["coverage"] * terms["coverage"]
+        )
+        return terms
+
+
+def part_decision(logits: Tensor, mask: Tensor) -> tuple[Tensor, Tensor]:
+    """Inference decision (B×H×W bools): inside the mask the larger logit wins, outside nothing.
+
+    Front and back then partition the mask exactly, whatever the net outputs.
+    """
+    m = mask[:, 0] > 0.5
+    front = (logits[:, 0] >= logits[:, 1]) & m
+    return front, m & ~front
+
+
+class SplitterModule(L.LightningModule):
+    """Trains :class:`MaskSplitter` with :class:`SplitterLoss` under a :class:`LossSchedule`.
+
+    Batches are dicts from :class:`~nser.data.splitter_data.SplitterDataset`: ``image`` B×3×H×W
+    in [0, 1], ``mask`` B×1×H×W in {0, 1}, ``target`` B×2×H×W (front, back). ``input_mode``,
+    ``roi_size``, ``roi_margin`` and ``full_size`` are stored with the weights so that inference
+    (:class:`~nser.perception.splitter.SplitterPredictor`) prepares frames as training did.
+
+    Logged: ``train/loss``, ``train/<term>``, ``train/w_<term>`` (current weights); ``val/loss``
+    (end-of-schedule weights, comparable across epochs), ``val/<term>``, ``val/iou_front``,
+    ``val/iou_back`` and ``val/iou_parts`` (their mean) of the inference decision (argmax inside
+    the mask), and ``val/partition_error``: of the pixels in the mask or claimed by a part, the
+    fraction where the parts thresholded on their own (sigmoid > 0.5) are not exactly one part
+    inside the mask and none outside. Monitor ``val/iou_parts`` (max) for checkpoints.
+    """
+
+    def __init__(
+        self,
+        lr: float = 1e-3,
+        weight_decay: float = 0.0,
+        schedule: Mapping[str, Any] | None = None,
+        dropout: float = 0.1,
+        input_mode: str = "full",
+        roi_size: int = 128,
+        roi_margin: float = 0.15,
+        full_size: list[int] | tuple[int, int] | None = None,
+    ) -> None:
+        super().__init__()
+        check_choice("model.input_mode", input_mode, INPUT_MODES)
+        check_range("model.dropout", dropout, 0.0, 0.9)
+        check_range("model.roi_margin", roi_margin, 0.0, 2.0)
+        if int(roi_size) < 16:
+            raise ConfigError(f"model.roi_size={roi_size!r} must be at least 16 pixels.")
+        if full_size is not None:
+            full_size = [int(v) for v in full_size]
+            if len(full_size) != 2 or min(full_size) < 16:
+                raise ConfigError(
+                    f"model.full_size={full_size!r} must be [height, width], each >= 16, or null."
+                )
+        # plain types only (a Hydra DictConfig would not load with weights_only checkpoints)
+        schedule = _plain(schedule)
+        roi_size = int(roi_size)
+        self.save_hyperparameters()
+        self.schedule = LossSchedule.from_config(schedule)
+        self.net = MaskSplitter(dropout=dropout)
+        self.loss_fn = SplitterLoss()
+        self.iou_front = BinaryJaccardIndex()
+        self.iou_back = BinaryJaccardIndex()
+        self.partition_error = MeanMetric()
+
+    def forward(self, image: Tensor, mask: Tensor) -> Tensor:
+        return self.net(torch.cat([image, mask.to(image.dtype)], dim=1))
+
+    def _terms(self, batch: Mapping[str, Tensor], weights: Mapping[str, float]):
+        logits = self(batch["image"], batch["mask"])
+        return logits, self.loss_fn(logits, batch["target"], batch["mask"], weights)
+
+    def training_step(self, batch: Mapping[str, Tensor], batch_idx: int) -> Tensor:
+        weights = self.schedule.weights(self.current_epoch)
+        _, terms = self._terms(batch, weights)
+        n = batch["image"].shape[0]
+        self.log(
+            "train/loss", terms["loss"], prog_bar=True, on_step=True, on_epoch=True, batch_size=n
+        )
+        for key in LOSS_TERMS:
+            self.log(f"train/{key}", terms[key], on_step=False, on_epoch=True, batch_size=n)
+        for key, value in weights.items():
+            self.log(f"train/w_{key}", value, on_step=False, on_epoch=True, batch_size=n)
+        return terms["loss"]
+
+    def validation_step(self, batch: Mapping[str, Tensor], batch_idx: int) -> None:
+        logits, terms = self._terms(batch, self.schedule.final())
+        n = batch["image"].shape[0]
+        self.log("val/loss", terms["loss"], prog_bar=True, on_epoch=True, batch_size=n)
+        for key in LOSS_TERMS:
+            self.log(f"val/{key}", terms[key], on_epoch=True, batch_size=n)
+        target = batch["target"] > 0.5
+        front, back = part_decision(logits, batch["mask"])
+        self.iou_front.update(front.flatten(), target[:, 0].flatten())
+        self.iou_back.update(back.flatten(), target[:, 1].flatten())
+        m = batch["mask"][:, 0] > 0.5
+        tf, tb = logits[:, 0] > 0, logits[:, 1] > 0
+        wrong = torch.where(m, tf == tb, tf | tb)
+        involved = (m | tf | tb).sum()
+        if involved > 0:
+            self.partition_error.update(wrong.sum() / involved, weight=involved)
+
+    def on_validation_epoch_end(self) -> None:
+        if self.iou_front.update_count == 0:
+            return
+        iou_f, iou_b = self.iou_front.compute(), self.iou_back.compute()
+        self.log_dict(
+            {
+                "val/iou_front": iou_f,
+                "val/iou_back": iou_b,
+                "val/iou_parts": (iou_f + iou_b) / 2,
+                "val/partition_error": self.partition_error.compute()
+                if self.partition_error.update_count
+                else torch.tensor(0.0),
+            },
+            prog_bar=False,
+        )
+        self.iou_front.reset()
+        self.iou_back.reset()
+        self.partition_error.reset()
+
+    def configure_optimizers(self) -> torch.optim.Optimizer:
+        return torch.optim.Adam(
+            self.parameters(), lr=self.hparams.lr, weight_decay=self.hparams.weight_decay
+        )
+
+
+def _plain(value: Any) -> Any:
+    """Hydra/OmegaConf containers → plain dicts and lists; anything else unchanged."""
+    try:
+        from omegaconf import DictConfig, ListConfig, OmegaConf
+    except ImportError:  # pragma: no cover - omegaconf ships with hydra
+        return value
+    if isinstance(value, DictConfig | ListConfig):
+        return OmegaConf.to_container(value, resolve=True)
+    return value

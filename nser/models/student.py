@@ -1,0 +1,281 @@
+"""The student: a small CNN that regresses the teacher's PCMD commands from one RGB frame.
+
+``StudentNet`` is the paper's 1.7M-parameter network (DESIGN §4, paper "Teacher-Student Model
+Distillation"); ``StudentFast`` is our cheaper variant with the same interface. Both take a
+3×224×224 RGB frame normalised with ImageNet statistics (:func:`nser.data.student_data.preprocess`)
+and output 3 values in [−1, 1] (tanh) for (roll, pitch, yaw) = the paper's (vx, vy, wz), which the
+label bounds (:mod:`nser.data.normalization`) map back to integer PCMD percentages.
+
+``StudentModule`` trains either one with MSE (Adam, lr 1e-3) and stores the label bounds in its
+hyper-parameters, so a checkpoint de-normalises its outputs by itself.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+
+import lightning as L
+import numpy as np
+import torch
+from torch import nn
+from torch.utils.flop_counter import FlopCounterMode
+
+from nser.core.errors import ConfigError
+from nser.data.normalization import AXES, PCMD_LIMIT, CommandBounds, resolve_bounds
+
+INPUT_SIZE = 224
+
+
+# --- networks ---------------------------------------------------------------------------------
+def _conv_bn_gelu(
+    c_in: int, c_out: int, k: int, *, stride: int = 1, padding: int = 0, groups: int = 1, bias=True
+) -> list[nn.Module]:
+    return [
+        nn.Conv2d(c_in, c_out, k, stride=stride, padding=padding, groups=groups, bias=bias),
+        nn.BatchNorm2d(c_out),
+        nn.GELU(),
+    ]
+
+
+def _regression_head(c_in: int) -> nn.Sequential:
+    """Global average pool → 512→256→3 → tanh (the paper's head; tanh matches the [−1, 1] labels)."""
+    return nn.Sequential(
+        nn.AdaptiveAvgPool2d(1),
+        nn.Flatten(),
+        nn.Linear(c_in, 256),
+        nn.GELU(),
+        nn.Linear(256, 3),
+        nn.Tanh(),
+    )
+
+
+class StudentNet(nn.Module):
+    """The paper's student, layer for layer: 1,715,843 parameters, ≈ 8.45 GFLOPs at 224².
+
+    Six Conv-BN-GELU blocks (16-32-64-128-256-512; 5×5 then 3×3 kernels; max pooling after the
+    first two), global average pooling, Linear 512→256-GELU-Linear 256→3-tanh.
+    """
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.features = nn.Sequential(
+            *_conv_bn_gelu(3, 16, 5, padding=1),
+            nn.MaxPool2d(2),
+            *_conv_bn_gelu(16, 32, 5, padding=1),
+            nn.MaxPool2d(2),
+            *_conv_bn_gelu(32, 64, 3, padding=1),
+            *_conv_bn_gelu(64, 128, 3, padding=1),
+            *_conv_bn_gelu(128, 256, 3, padding=0),
+            *_conv_bn_gelu(256, 512, 3, padding=0),
+        )
+        self.head = _regression_head(512)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.head(self.features(x))
+
+
+class CoordChannels(nn.Module):
+    """Append normalised x and y pixel coordinates in [−1, 1] as 2 extra channels (CoordConv).
+
+    The commands depend on *where* the car is; convolutions followed by global average pooling
+    are nearly translation invariant and only learn position through padding effects. With the
+    coordinates as inputs the features can carry position explicitly, and pooling then computes
+    soft image moments (centroid, spread) of whatever the features respond to.
+    """
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        n, _, h, w = x.shape
+        ys = torch.linspace(-1.0, 1.0, h, device=x.device, dtype=x.dtype).view(1, 1, h, 1)
+        xs = torch.linspace(-1.0, 1.0, w, device=x.device, dtype=x.dtype).view(1, 1, 1, w)
+        return torch.cat([x, xs.expand(n, 1, h, w), ys.expand(n, 1, h, w)], dim=1)
+
+
+class SeparableBlock(nn.Module):
+    """Depthwise k×k (stride s) - BN - GELU, pointwise 1×1 - BN - GELU; residual when shapes match."""
+
+    def __init__(self, c_in: int, c_out: int, stride: int = 1, k: int = 5) -> None:
+        super().__init__()
+        self.body = nn.Sequential(
+            *_conv_bn_gelu(c_in, c_in, k, stride=stride, padding=k // 2, groups=c_in, bias=False),
+            *_conv_bn_gelu(c_in, c_out, 1, bias=False),
+        )
+        self.residual = stride == 1 and c_in == c_out
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        y = self.body(x)
+        return x + y if self.residual else y
+
+
+class StudentFast(nn.Module):
+    """A cheaper student with StudentNet's interface: 494,531 parameters, ≈ 0.22 GFLOPs at 224²
+    (≈ 38× fewer FLOPs than StudentNet).
+
+    Coordinate channels + a stride-2 3×3 stem (5→32, 112²), then depthwise-separable blocks with
+    5×5 depthwise kernels (receptive field grows fast at little cost): 64 ch at 56², 128 at 28²,
+    256 at 14² (3 blocks), 512 at 7²; the paper's regression head. The full-resolution input is
+    kept (no resize), so the first layer still sees the car's fine details (front bar, wheels)
+    that tell front from back.
+    """
+
+    def __init__(self, widths: tuple[int, ...] = (32, 64, 128, 256, 512), k: int = 5) -> None:
+        super().__init__()
+        c0, c1, c2, c3, c4 = widths
+        self.coords = CoordChannels()
+        self.stem = nn.Sequential(*_conv_bn_gelu(5, c0, 3, stride=2, padding=1, bias=False))
+        self.features = nn.Sequential(
+            SeparableBlock(c0, c1, 2, k),
+            SeparableBlock(c1, c1, 1, k),
+            SeparableBlock(c1, c2, 2, k),
+            SeparableBlock(c2, c2, 1, k),
+            SeparableBlock(c2, c3, 2, k),
+            SeparableBlock(c3, c3, 1, k),
+            SeparableBlock(c3, c3, 1, k),
+            SeparableBlock(c3, c4, 2, k),
+        )
+        self.head = _regression_head(c4)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.head(self.features(self.stem(self.coords(x))))
+
+
+ARCHS: dict[str, type[nn.Module]] = {"student": StudentNet, "student_fast": StudentFast}
+
+
+def build_student(name: str) -> nn.Module:
+    """The student network named ``name``: ``student`` (paper) or ``student_fast``."""
+    if name not in ARCHS:
+        raise ConfigError(f"model.arch={name!r} is not a student; choose one of {sorted(ARCHS)}.")
+    return ARCHS[name]()
+
+
+def count_params(model: nn.Module) -> int:
+    return int(sum(p.numel() for p in model.parameters()))
+
+
+def count_flops(model: nn.Module, input_shape: tuple[int, ...] = (1, 3, INPUT_SIZE, INPUT_SIZE)) -> int:
+    """FLOPs of one forward pass (2 per multiply-add; convolutions and matmuls, as torch counts)."""
+    was_training = model.training
+    p = next(model.parameters(), None)
+    device = p.device if p is not None else torch.device("cpu")
+    model.eval()
+    try:
+        with torch.no_grad(), FlopCounterMode(display=False) as counter:
+            model(torch.zeros(input_shape, device=device))
+    finally:
+        model.train(was_training)
+    return int(counter.get_total_flops())
+
+
+# --- torch versions of the label maps (the numpy ones live in nser.data.normalization) ---------
+def _denormalize_t(y: torch.Tensor, lo: torch.Tensor, hi: torch.Tensor) -> torch.Tensor:
+    return lo + (y.clamp(-1.0, 1.0) + 1.0) * 0.5 * (hi - lo)
+
+
+def _round_pcmd_t(x: torch.Tensor) -> torch.Tensor:
+    """Symmetric rounding (half away from zero) and clamping, as in normalization.round_pcmd."""
+    r = torch.sign(x) * torch.floor(x.abs() + 0.5)
+    return r.clamp(-PCMD_LIMIT, PCMD_LIMIT)
+
+
+# --- LightningModule --------------------------------------------------------------------------
+class StudentModule(L.LightningModule):
+    """Distils the teacher: MSE between the student's tanh outputs and the normalised commands.
+
+    Hyper-parameters (all saved in checkpoints): ``arch`` (student | student_fast), ``lr``,
+    ``weight_decay``, ``bounds`` (the label bounds as ``{"lo": [3], "hi": [3]}``; a preset name
+    or CommandBounds is accepted and stored as that dict), ``image_size`` (input side).
+
+    Batches are ``(image, label, cmd)`` from :class:`nser.data.student_data.StudentDataset`:
+    the normalised label drives the loss, the teacher's integer command the PCMD error.
+    Logged: ``train/loss`` (per step), ``train/loss_epoch``, ``val/loss`` (per epoch; monitor it
+    for early stopping and checkpoints), ``val/mae_pcmd`` and ``val/mae_pcmd_{roll,pitch,yaw}``
+    (mean absolute error in integer PCMD percent); the same with ``test/`` in ``trainer.test``.
+    """
+
+    def __init__(
+        self,
+        arch: str = "student",
+        lr: float = 1e-3,
+        bounds: Mapping | str | CommandBounds | None = "sim",
+        weight_decay: float = 0.0,
+        image_size: int = INPUT_SIZE,
+    ) -> None:
+        super().__init__()
+        if not (isinstance(lr, (int, float)) and lr > 0):
+            raise ConfigError(f"model.lr={lr!r} must be a number > 0.")
+        if not (isinstance(weight_decay, (int, float)) and weight_decay >= 0):
+            raise ConfigError(f"model.weight_decay={weight_decay!r} must be a number >= 0.")
+        if not (isinstance(image_size, int) and image_size >= 32):
+            raise ConfigError(f"model.image_size={image_size!r} must be an integer >= 32.")
+        b = resolve_bounds(bounds)
+        # save the resolved bounds as plain lists (save_hyperparameters reads the local
+        # variables): the checkpoint must de-normalise by itself, and loggers write YAML
+        bounds = b.to_dict()
+        self.save_hyperparameters()
+        self.bounds = b
+        self.net = build_student(arch)
+        self.loss_fn = nn.MSELoss()
+        self.register_buffer("bound_lo", torch.tensor(b.lo, dtype=torch.float32), persistent=False)
+        self.register_buffer("bound_hi", torch.tensor(b.hi, dtype=torch.float32), persistent=False)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """Normalised commands in [−1, 1], shape (N, 3)."""
+        return self.net(x)
+
+    def to_pcmd(self, y: torch.Tensor) -> torch.Tensor:
+        """Normalised outputs → integer-valued PCMD (float tensor) with this model's bounds."""
+        return _round_pcmd_t(_denormalize_t(y, self.bound_lo, self.bound_hi))
+
+    def training_step(self, batch, batch_idx: int) -> torch.Tensor:
+        x, y = batch[0], batch[1]
+        loss = self.loss_fn(self(x), y)
+        self.log("train/loss", loss, on_step=True, on_epoch=False, prog_bar=True)
+        self.log("train/loss_epoch", loss, on_step=False, on_epoch=True, batch_size=len(x))
+        return loss
+
+    def _evaluate(self, batch, prefix: str) -> torch.Tensor:
+        x, y = batch[0], batch[1]
+        n = len(x)
+        y_hat = self(x)
+        loss = self.loss_fn(y_hat, y)
+        cmd = batch[2].float() if len(batch) > 2 else self.to_pcmd(y)
+        err = (self.to_pcmd(y_hat) - cmd).abs()  # (N, 3) in PCMD percent
+        self.log(f"{prefix}/loss", loss, on_step=False, on_epoch=True, prog_bar=True, batch_size=n)
+        self.log(f"{prefix}/mae_pcmd", err.mean(), on_step=False, on_epoch=True, batch_size=n)
+        for i, axis in enumerate(AXES):
+            self.log(f"{prefix}/mae_pcmd_{axis}", err[:, i].mean(), on_epoch=True, batch_size=n)
+        return loss
+
+    def validation_step(self, batch, batch_idx: int) -> torch.Tensor:
+        return self._evaluate(batch, "val")
+
+    def test_step(self, batch, batch_idx: int) -> torch.Tensor:
+        return self._evaluate(batch, "test")
+
+    def predict_step(self, batch, batch_idx: int) -> torch.Tensor:
+        """Integer PCMD commands (N, 3) as an int64 tensor."""
+        x = batch[0] if isinstance(batch, (list, tuple)) else batch
+        return self.to_pcmd(self(x)).long()
+
+    def configure_optimizers(self) -> torch.optim.Optimizer:
+        return torch.optim.Adam(
+            self.parameters(), lr=self.hparams.lr, weight_decay=self.hparams.weight_decay
+        )
+
+    @torch.inference_mode()
+    def predict_pcmd(self, rgb: np.ndarray) -> np.ndarray:
+        """One RGB uint8 frame (H, W, 3) → integer PCMD (roll, pitch, yaw), shape (3,).
+
+        Same preprocessing as training (:func:`nser.data.student_data.preprocess`), eval-mode
+        batch norm, this checkpoint's bounds.
+        """
+        from nser.data.student_data import preprocess
+
+        was_training = self.training
+        self.eval()
+        try:
+            x = preprocess(rgb, self.hparams.image_size).unsqueeze(0).to(self.device)
+            y = self(x)[0]
+        finally:
+            self.train(was_training)
+        return self.to_pcmd(y).cpu().numpy().astype(np.int64)

@@ -1,0 +1,119 @@
+"""Mask-splitter inference: (RGB frame, car mask) → part map 0 background / 1 front / 2 back.
+
+Every mask pixel is front or back (the larger of the two logits wins inside the mask) and no
+pixel outside the mask is either, so front ∪ back = mask exactly and the oriented box of the part
+map is the box of the mask. Frames are prepared as the checkpoint was trained (``full``: the
+frame, resized to the training ``full_size`` if one was set; ``roi``: a square crop around the
+mask, resized to ``roi_size``), and the logits are resized back to the frame before the argmax.
+"""
+
+from __future__ import annotations
+
+import pickle
+import zipfile
+from pathlib import Path
+
+import cv2
+import numpy as np
+import torch
+
+from nser.core.errors import DataError, check_choice
+from nser.data.splitter_data import INPUT_MODES, paste_back, prepare_input
+from nser.geometry.obb import PART_BACK, PART_FRONT
+
+TRAIN_HINT = "train one with `python -m nser.train experiment=splitter_sim`"
+
+
+class SplitterPredictor:
+    """A trained :class:`~nser.models.splitter.SplitterModule` in eval mode on ``device``.
+
+    ``mode`` overrides the checkpoint's input mode (``full`` | ``roi``); None keeps it.
+    """
+
+    def __init__(
+        self, checkpoint_path: str | Path, device: str = "cpu", mode: str | None = None
+    ) -> None:
+        from nser.models.splitter import SplitterModule
+
+        path = Path(checkpoint_path)
+        if not path.is_file():
+            raise DataError(
+                f"mask splitter checkpoint {path} does not exist; {TRAIN_HINT} "
+                "(it writes the checkpoint path into its summary.json)."
+            )
+        try:
+            # full unpickling: checkpoints are this project's own training outputs, and the
+            # trainer's callback states do not all pass torch's weights_only allow-list
+            module = SplitterModule.load_from_checkpoint(
+                str(path), map_location=device, weights_only=False
+            )
+        except (KeyError, RuntimeError, TypeError, ValueError, EOFError, OSError) as exc:
+            raise DataError(self._bad(path, exc)) from exc
+        except (pickle.UnpicklingError, zipfile.BadZipFile) as exc:
+            raise DataError(self._bad(path, exc)) from exc
+        if mode is not None:
+            check_choice("perception.splitter_mode", mode, INPUT_MODES)
+        hp = module.hparams
+        self.mode: str = mode or hp.get("input_mode", "full")
+        self.roi_size = int(hp.get("roi_size", 128))
+        self.roi_margin = float(hp.get("roi_margin", 0.15))
+        full_size = hp.get("full_size")
+        self.full_size = None if full_size is None else tuple(int(v) for v in full_size)
+        self.device = torch.device(device)
+        self.module = module.to(self.device).eval()
+        self.checkpoint_path = path
+
+    @staticmethod
+    def _bad(path: Path, exc: BaseException) -> str:
+        return (
+            f"{path} is not a mask splitter (SplitterModule) checkpoint "
+            f"({type(exc).__name__}: {str(exc)[:200]}); {TRAIN_HINT}."
+        )
+
+    @property
+    def params(self) -> int:
+        return sum(p.numel() for p in self.module.net.parameters())
+
+    def logits(self, rgb: np.ndarray, mask: np.ndarray) -> np.ndarray:
+        """Front/back logits H×W×2 (float32) at the frame's size; -inf where not computed
+        (outside the ROI box). ``mask`` must be non-empty."""
+        h, w = mask.shape
+        x_rgb, x_mask, _, box = prepare_input(
+            rgb,
+            mask,
+            self.mode,
+            roi_size=self.roi_size,
+            roi_margin=self.roi_margin,
+            full_size=self.full_size,
+        )
+        image = torch.from_numpy(np.ascontiguousarray(x_rgb.transpose(2, 0, 1))).float() / 255.0
+        m = torch.from_numpy(x_mask.astype(np.float32))[None]
+        with torch.inference_mode():
+            out = self.module(image[None].to(self.device), m[None].to(self.device))
+        out = out[0].float().cpu().numpy().transpose(1, 2, 0)  # S×S×2
+        if box is not None:
+            return paste_back(out, box, (h, w), cv2.INTER_LINEAR, fill=-np.inf)
+        if out.shape[:2] != (h, w):
+            out = cv2.resize(out, (w, h), interpolation=cv2.INTER_LINEAR)
+        return out
+
+    def predict(self, rgb: np.ndarray, mask: np.ndarray) -> np.ndarray:
+        """Part map uint8 H×W (0 / 1 front / 2 back) of an RGB uint8 H×W×3 frame and its car
+        mask (bool or 0/255 H×W); an empty mask gives an all-background map."""
+        rgb = np.asarray(rgb)
+        m = np.asarray(mask) > 0
+        if rgb.ndim != 3 or rgb.shape[2] != 3 or rgb.shape[:2] != m.shape:
+            raise ValueError(
+                f"predict needs an RGB frame H×W×3 and a mask H×W of the same size, got "
+                f"{rgb.shape} and {m.shape}"
+            )
+        parts = np.zeros(m.shape, np.uint8)
+        if not m.any():
+            return parts
+        lg = self.logits(rgb, m)
+        front = lg[..., 0] >= lg[..., 1]
+        parts[m & front] = PART_FRONT
+        parts[m & ~front] = PART_BACK
+        return parts
+
+    __call__ = predict

@@ -1,0 +1,1 @@
+"""Training runners: Lightning (splitter, student) and ultralytics (YOLO)."""

@@ -1,0 +1,109 @@
+"""The bodies of ``nser.train``'s experiments (one function per task)."""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+import yaml
+
+from nser.core.errors import DataError
+
+log = logging.getLogger(__name__)
+
+
+def dataset_yaml(root: str | Path) -> Path:
+    p = Path(root) / "dataset.yaml"
+    if not p.is_file():
+        raise DataError(f"{p} does not exist: generate the twin data first, e.g. `python -m nser.generate` (writes data/twin/default) or `python -m nser.generate preset=quick` (data/twin/quick), and point data.root at it.")
+    return p
+
+
+def val_runs(root: str | Path) -> list[Path]:
+    doc = yaml.safe_load(dataset_yaml(root).read_text())
+    return [Path(p).parent for p in doc["val"]]
+
+
+def held_out_frames(runs: list[Path], max_frames: int, min_pixels: int = 60):
+    """(rgb, gt part map) of frames with a visible car from val runs, evenly subsampled."""
+    items = []
+    for run in runs:
+        for img in sorted((run / "images").glob("*.*")):
+            items.append((img, run / "parts" / f"{img.stem}.png"))
+    step = max(1, len(items) // max(1, max_frames))
+    for img, part in items[::step][:max_frames]:
+        p = cv2.imread(str(part), cv2.IMREAD_UNCHANGED)
+        if p is None or int((p > 0).sum()) < min_pixels:
+            continue
+        yield cv2.cvtColor(cv2.imread(str(img)), cv2.COLOR_BGR2RGB), p
+
+
+def evaluate_segmenter(weights: str, root: str | Path, imgsz: int, conf: float, max_frames: int) -> dict[str, Any]:
+    """Car-mask IoU of the YOLO wrapper on held-out twin frames (a miss counts as IoU 0)."""
+    from nser.perception.yolo import YoloSegmenter, mask_iou
+
+    seg = YoloSegmenter(weights, imgsz=imgsz, conf=conf)
+    ious, hits = [], 0
+    for rgb, part in held_out_frames(val_runs(root), max_frames):
+        r = seg(rgb)
+        hits += r is not None
+        ious.append(mask_iou(r.mask, part > 0) if r is not None else 0.0)
+    if not ious:
+        raise DataError(f"no held-out frame with a visible car under {root}; generate val runs (generate.val_runs > 0).")
+    return {"mask_iou": float(np.mean(ious)), "mask_iou_detected": float(np.mean([i for i in ious if i > 0])) if hits else 0.0,
+            "detection_rate": hits / len(ious), "frames": len(ious)}
+
+
+def train_yolo_task(c: dict, out: Path) -> dict[str, Any]:
+    from nser.perception.yolo import train_yolo
+
+    y = c["yolo"]
+    res = train_yolo(dataset_yaml(c["data"]["root"]), out, y)
+    ev = evaluate_segmenter(res["weights"], c["data"]["root"], int(y["imgsz"]), float(y["eval"]["conf"]), int(y["eval"]["max_frames"]))
+    log.info("YOLO held-out car-mask IoU %.3f (detection rate %.2f)", ev["mask_iou"], ev["detection_rate"])
+    return {**res, "held_out": ev, "objective": ev["mask_iou"]}
+
+
+def evaluate_splitter(checkpoint: str, root: str | Path, max_frames: int, mode: str | None = None) -> dict[str, Any]:
+    """Per-part IoU of the splitter on held-out twin frames, given the ground-truth car mask."""
+    from nser.geometry.obb import PART_BACK, PART_FRONT
+    from nser.perception.splitter import SplitterPredictor
+    from nser.perception.yolo import mask_iou
+
+    sp = SplitterPredictor(checkpoint, mode=mode)
+    front, back = [], []
+    for rgb, part in held_out_frames(val_runs(root), max_frames):
+        pred = sp.predict(rgb, part > 0)
+        front.append(mask_iou(pred == PART_FRONT, part == PART_FRONT))
+        back.append(mask_iou(pred == PART_BACK, part == PART_BACK))
+    if not front:
+        raise DataError(f"no held-out frame with a visible car under {root}; generate val runs (generate.val_runs > 0).")
+    return {"mode": sp.mode, "iou_front": float(np.mean(front)), "iou_back": float(np.mean(back)),
+            "iou_parts": float((np.mean(front) + np.mean(back)) / 2), "frames": len(front)}
+
+
+def train_splitter_task(c: dict, out: Path) -> dict[str, Any]:
+    import lightning as L
+
+    from nser.data.splitter_data import SplitterDataModule
+    from nser.models.splitter import SplitterModule
+    from nser.training.lightning_runner import fit
+
+    L.seed_everything(int(c.get("seed", 0)), workers=True)
+    d, m = c["data"], c["model"]
+    dataset_yaml(d["root"])  # a clear error when the data is missing
+    dm = SplitterDataModule(
+        train_sources=[d["root"], *d.get("extra_train", [])], val_sources=None,
+        input_mode=m["input_mode"], roi_size=m["roi_size"], roi_margin=m["roi_margin"], full_size=m["full_size"],
+        batch_size=d["batch_size"], num_workers=d["num_workers"], augment=d["augment"],
+    )
+    module = SplitterModule(**m)
+    res = fit(module, dm, c, out, monitor=str(c.get("monitor", "val/iou_parts")), mode="max")
+    if res["global_rank"] != 0:
+        return res
+    ev = evaluate_splitter(res["best_checkpoint"], d["root"], int(c["eval"]["max_frames"]))
+    log.info("splitter held-out IoU front %.3f back %.3f", ev["iou_front"], ev["iou_back"])
+    return {**res, "held_out": ev, "objective": ev["iou_parts"]}

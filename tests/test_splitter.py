@@ -1,0 +1,317 @@
+"""Mask splitter: network size and shapes, loss terms and schedule, ROI crop/paste, run-format
+data, a tiny training run and inference from its checkpoint.
+
+The data are synthetic runs in the run format (a two-coloured rotated "car" on noise: the front
+half red, the back half blue), so that a few CPU steps can learn the split.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import cv2
+import lightning as L
+import numpy as np
+import pytest
+import torch
+
+from nser.core.errors import ConfigError, DataError
+from nser.data.splitter_data import (
+    MASK_INTERP,
+    SplitterDataModule,
+    SplitterDataset,
+    crop_resize,
+    paste_back,
+    roi_box,
+)
+from nser.geometry.obb import PART_BACK, PART_FRONT
+from nser.models.splitter import (
+    LossSchedule,
+    MaskSplitter,
+    SplitterLoss,
+    SplitterModule,
+    count_parameters,
+)
+from nser.perception.splitter import SplitterPredictor
+
+H, W = 48, 64
+
+
+def synthetic_frame(rng: np.random.Generator, h: int = H, w: int = W):
+    """RGB uint8, mask bool, parts uint8 of a rotated rectangle split along its long axis."""
+    yy, xx = np.mgrid[0:h, 0:w].astype(float)
+    cx, cy = rng.uniform(0.35, 0.65) * w, rng.uniform(0.35, 0.65) * h
+    a = rng.uniform(0, 2 * np.pi)
+    half_len, half_wid = rng.uniform(0.18, 0.26) * h, rng.uniform(0.10, 0.14) * h
+    u = (xx - cx) * np.cos(a) + (yy - cy) * np.sin(a)
+    v = -(xx - cx) * np.sin(a) + (yy - cy) * np.cos(a)
+    mask = (np.abs(u) <= half_len) & (np.abs(v) <= half_wid)
+    parts = np.where(mask, np.where(u >= 0, PART_FRONT, PART_BACK), 0).astype(np.uint8)
+    rgb = rng.integers(90, 150, size=(h, w, 3)).astype(np.uint8)
+    rgb[parts == PART_FRONT] = (200, 40, 40)
+    rgb[parts == PART_BACK] = (40, 40, 200)
+    return rgb, mask, parts
+
+
+def write_run(
+    run: Path, split: str, n: int, seed: int, empty: tuple[int, ...] = (), with_parts: bool = True
+) -> Path:
+    rng = np.random.default_rng(seed)
+    for sub in ("images", "masks") + (("parts",) if with_parts else ()):
+        (run / sub).mkdir(parents=True, exist_ok=True)
+    for i in range(n):
+        rgb, mask, parts = synthetic_frame(rng)
+        if i in empty:
+            mask[:] = False
+            parts[:] = 0
+        name = f"{i:06d}"
+        cv2.imwrite(str(run / "images" / f"{name}.png"), cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
+        cv2.imwrite(str(run / "masks" / f"{name}.png"), mask.astype(np.uint8) * 255)
+        if with_parts:
+            cv2.imwrite(str(run / "parts" / f"{name}.png"), parts)
+    meta = {"complete": True, "split": split, "n_frames": n, "image_format": "png"}
+    (run / "meta.json").write_text(json.dumps(meta))
+    return run
+
+
+@pytest.fixture(scope="module")
+def root(tmp_path_factory) -> Path:
+    """A dataset root: train runs of 6 frames (one with an empty mask) and one val run of 4."""
+    base = tmp_path_factory.mktemp("splitter") / "ds"
+    write_run(base / "runs" / "train_0000", "train", 5, seed=1, empty=(2,))
+    write_run(base / "runs" / "train_0001", "train", 5, seed=2)
+    write_run(base / "runs" / "val_0000", "val", 4, seed=3)
+    return base
+
+
+# --- network --------------------------------------------------------------------------------
+
+
+def test_parameter_count_matches_the_paper():
+    n = count_parameters(MaskSplitter())
+    assert abs(n - 1.93e6) / 1.93e6 < 0.03, n
+
+
+@pytest.mark.parametrize("shape", [(1, 4, 37, 53), (2, 4, 64, 64), (1, 4, 18, 33)])
+def test_forward_keeps_any_input_size(shape):
+    net = MaskSplitter().eval()
+    with torch.no_grad():
+        out = net(torch.rand(shape))
+    assert out.shape == (shape[0], 2, *shape[2:])
+    with pytest.raises(ValueError):
+        net(torch.rand(1, 3, 16, 16))
+
+
+# --- loss and schedule ----------------------------------------------------------------------
+
+
+def hand_built():
+    """A 16×16 mask (rows 4..11, cols 4..11) with front = its left half, back = its right half."""
+    mask = torch.zeros(1, 1, 16, 16)
+    mask[..., 4:12, 4:12] = 1
+    front = torch.zeros(1, 16, 16)
+    front[:, 4:12, 4:8] = 1
+    back = mask[:, 0] - front
+    target = torch.stack([front, back], dim=1)
+    return mask, target
+
+
+def logits_of(front: torch.Tensor, back: torch.Tensor) -> torch.Tensor:
+    return torch.stack([front, back], dim=1) * 40 - 20  # 1 → +20, 0 → −20
+
+
+def test_loss_terms_react_to_each_kind_of_error():
+    loss = SplitterLoss()
+    mask, target = hand_built()
+    perfect = loss(logits_of(target[:, 0], target[:, 1]), target, mask)
+    for key in ("partition", "overlap", "coverage"):
+        assert perfect[key].item() < 1e-6, key
+    assert perfect["bce_front"].item() < 1e-6 and perfect["bce_back"].item() < 1e-6
+
+    both = loss(logits_of(mask[:, 0], mask[:, 0]), target, mask)  # every mask pixel in both
+    assert both["overlap"].item() == pytest.approx(64 / 256, abs=1e-4)
+    assert both["partition"].item() > 0.2  # 1 + 1 ≠ 1 inside the mask
+
+    spill = target[:, 0].clone()
+    spill[:, 0:4, :] = 1  # front claims rows outside the mask
+    outside = loss(logits_of(spill, target[:, 1]), target, mask)
+    assert outside["coverage"].item() == pytest.approx(64 / 256, abs=1e-4)
+    assert outside["overlap"].item() < 1e-6
+
+    missing = loss(logits_of(target[:, 0], torch.zeros_like(target[:, 1])), target, mask)
+    assert missing["partition"].item() == pytest.approx(32 / 256, abs=1e-4)
+    assert missing["coverage"].item() == pytest.approx(32 / 256, abs=1e-4)
+    assert missing["bce_back"].item() > 1.0
+
+    w = {"bce": 0.5, "partition": 2.0, "overlap": 3.0, "coverage": 4.0}
+    t = loss(logits_of(mask[:, 0], mask[:, 0]), target, mask, w)
+    expect = 0.5 * (t["bce_front"] + t["bce_back"]) + 2 * t["partition"]
+    expect = expect + 3 * t["overlap"] + 4 * t["coverage"]
+    assert t["loss"].item() == pytest.approx(expect.item(), rel=1e-6)
+
+
+def test_schedule_ramps_from_bce_to_the_constraints():
+    s = LossSchedule(warmup_epochs=4)
+    assert s.weights(0) == {"bce": 1.0, "partition": 0.0, "overlap": 0.0, "coverage": 0.0}
+    assert s.weights(2) == {"bce": 1.0, "partition": 0.5, "overlap": 0.25, "coverage": 0.25}
+    end = {"bce": 1.0, "partition": 1.0, "overlap": 0.5, "coverage": 0.5}
+    assert s.weights(4) == end and s.weights(50) == end and s.final() == end
+    c = LossSchedule.from_config({"bce": [1.0, 0.5], "partition": 2, "warmup_epochs": 2})
+    assert c.weights(1)["bce"] == pytest.approx(0.75) and c.weights(0)["partition"] == 2.0
+    assert LossSchedule(warmup_epochs=0).weights(0) == end
+    with pytest.raises(ConfigError, match="unknown keys"):
+        LossSchedule.from_config({"partiton": [0, 1]})
+    with pytest.raises(ConfigError, match=">= 0"):
+        LossSchedule.from_config({"overlap": [0, -1]})
+
+
+# --- ROI crop and paste ---------------------------------------------------------------------
+
+
+def iou(a: np.ndarray, b: np.ndarray) -> float:
+    return float((a & b).sum() / max((a | b).sum(), 1))
+
+
+@pytest.mark.parametrize(
+    "centre, axes, angle",
+    [((320, 170), (30, 18), 20), ((8, 350), (40, 25), -35), ((320, 180), (170, 110), 70)],
+)
+def test_roi_crop_paste_round_trip(centre, axes, angle):
+    mask = np.zeros((360, 640), np.uint8)
+    cv2.ellipse(mask, centre, axes, angle, 0, 360, 1, -1)
+    mask = mask > 0
+    box = roi_box(mask, 0.15)
+    x0, y0, x1, y1 = box
+    assert x1 - x0 == y1 - y0
+    ys, xs = np.nonzero(mask)
+    assert x0 <= xs.min() and xs.max() < x1 and y0 <= ys.min() and ys.max() < y1
+    roi = crop_resize(mask, box, 128, MASK_INTERP)
+    assert roi.shape == (128, 128) and roi.dtype == bool
+    back = paste_back(roi, box, mask.shape)
+    assert back.shape == mask.shape and iou(back, mask) > 0.97
+    rgb = np.dstack([mask.astype(np.uint8) * 255] * 3)
+    assert crop_resize(rgb, box, 96).shape == (96, 96, 3)
+
+
+# --- data -----------------------------------------------------------------------------------
+
+
+def test_dataset_reads_runs_by_split_and_skips_empty_masks(root):
+    train = SplitterDataset(root, "train")
+    assert len(train) == 9  # 10 frames, one without a car
+    val = SplitterDataset(root, "val")
+    assert len(val) == 4 and all(f.parts.parent.parent.name == "val_0000" for f in val.frames)
+    s = train[0]
+    assert s["image"].shape == (3, H, W) and s["mask"].shape == (1, H, W)
+    assert s["target"].shape == (2, H, W)
+    assert 0.0 <= s["image"].min() and s["image"].max() <= 1.0
+    assert torch.equal(s["target"].sum(0), s["mask"][0])  # front + back = mask
+    run = SplitterDataset(root / "runs" / "val_0000", "train")  # a run named directly: any split
+    assert len(run) == 4
+    roi = SplitterDataset(root, "val", input_mode="roi", roi_size=32, augment=True)
+    for i in range(len(roi)):
+        r = roi[i]
+        assert r["image"].shape == (3, 32, 32) and r["target"].shape == (2, 32, 32)
+        assert torch.all(r["target"].sum(0) <= r["mask"][0])
+        assert r["mask"].sum() > 0.2 * 32 * 32  # the car fills the crop
+    resized = SplitterDataset(root, "val", full_size=(24, 40))
+    assert resized[0]["image"].shape == (3, 24, 40)
+
+
+def test_dataset_errors_name_the_folder(tmp_path, root):
+    with pytest.raises(DataError, match="does not exist"):
+        SplitterDataset(tmp_path / "nowhere")
+    bare = write_run(tmp_path / "unlabelled", "train", 2, seed=4, with_parts=False)
+    with pytest.raises(DataError, match="unlabelled has no parts/"):
+        SplitterDataset(bare)
+    with pytest.raises(ConfigError, match="input_mode"):
+        SplitterDataset(root, input_mode="crop")
+    dm = SplitterDataModule(train_sources=[str(root)], val_sources=[str(tmp_path / "none")])
+    with pytest.raises(DataError, match="none does not exist"):
+        dm.setup("fit")
+
+
+# --- training and inference -----------------------------------------------------------------
+
+
+def mean_loss(module: SplitterModule, loader) -> float:
+    module.eval()
+    with torch.no_grad():
+        losses = [
+            module.loss_fn(
+                module(b["image"], b["mask"]), b["target"], b["mask"], module.schedule.final()
+            )["loss"].item()
+            for b in loader
+        ]
+    module.train()
+    return float(np.mean(losses))
+
+
+@pytest.fixture(scope="module")
+def trained(root, tmp_path_factory):
+    L.seed_everything(0, verbose=False)
+    dm = SplitterDataModule(
+        train_sources=[str(root)], input_mode="roi", roi_size=32, batch_size=4, augment=False
+    )
+    module = SplitterModule(
+        lr=3e-3,
+        schedule={"warmup_epochs": 2},
+        dropout=0.0,
+        input_mode="roi",
+        roi_size=32,
+    )
+    dm.setup("fit")
+    before = mean_loss(module, dm.train_dataloader())
+    trainer = L.Trainer(
+        accelerator="cpu",
+        max_epochs=12,
+        logger=False,
+        enable_checkpointing=False,
+        enable_progress_bar=False,
+        enable_model_summary=False,
+        num_sanity_val_steps=0,
+    )
+    trainer.fit(module, datamodule=dm)
+    after = mean_loss(module, dm.train_dataloader())
+    ckpt = tmp_path_factory.mktemp("ckpt") / "splitter.ckpt"
+    trainer.save_checkpoint(ckpt)
+    return {"before": before, "after": after, "trainer": trainer, "ckpt": ckpt}
+
+
+def test_training_lowers_the_loss_and_logs_metrics(trained):
+    assert trained["after"] < 0.5 * trained["before"], (trained["before"], trained["after"])
+    logged = trained["trainer"].callback_metrics
+    for key in ("train/loss", "train/partition", "val/loss", "val/iou_parts", "val/iou_front"):
+        assert key in logged, key
+    assert 0.0 <= float(logged["val/partition_error"]) <= 1.0
+    assert float(logged["val/iou_parts"]) > 0.5
+
+
+@pytest.mark.parametrize("mode", [None, "full"])
+def test_predictor_partitions_the_mask(trained, mode):
+    pred = SplitterPredictor(trained["ckpt"], mode=mode)
+    assert pred.mode == (mode or "roi") and pred.roi_size == 32
+    assert not pred.module.training
+    rgb, mask, parts = synthetic_frame(np.random.default_rng(7), 60, 90)
+    out = pred.predict(rgb, mask)
+    assert out.dtype == np.uint8 and out.shape == mask.shape
+    assert set(np.unique(out)) <= {0, 1, 2}
+    assert np.array_equal(out > 0, mask)  # every mask pixel front or back, nothing outside
+    assert not pred.predict(rgb, np.zeros_like(mask)).any()
+    if mode is None:  # the mode it was trained in: mostly right
+        correct = (out == parts)[mask].mean()
+        assert correct > 0.7, correct
+
+
+def test_predictor_errors_say_how_to_get_a_checkpoint(tmp_path):
+    with pytest.raises(DataError, match="nser.train experiment=splitter_sim"):
+        SplitterPredictor(tmp_path / "missing.ckpt")
+    junk = tmp_path / "junk.ckpt"
+    junk.write_bytes(b"not a checkpoint")
+    with pytest.raises(DataError, match="not a mask splitter"):
+        SplitterPredictor(junk)
+    other = tmp_path / "other.ckpt"
+    torch.save({"state_dict": {"w": torch.zeros(1)}}, other)
+    with pytest.raises(DataError, match="not a mask splitter"):
+        SplitterPredictor(other)
