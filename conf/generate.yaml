@@ -1,8 +1,13 @@
 # python -m nser.generate: perception flights in the twin → runs with ground truth + YOLO-seg export
+#   controller=teacher: teacher flights from the 8 start poses instead (frames + the teacher's
+#   commands, for the student); written to data/twin/<name>_teacher
 defaults:
   - sim: twin
   - camera: anafi
   - drone: anafi
+  - controller: null
+  - perception: oracle
+  - flight: default
   - _self_
   - preset: default        # after _self_: a preset overrides this file; the command line overrides both
   - override hydra/job_logging: nser
@@ -25,9 +30,15 @@ generate:
   table_format: csv        # csv | parquet
   workers: 2
   progress: true
+  teacher:                 # used with controller=teacher
+    runs_per_pose: 6
+    val_runs_per_pose: 1
+    poses: [up_left, up_right, front_left, front_right, left, right, down_left, down_right]
+    gimbals: [45, 45, 45, 30, 60, 45]   # mostly the flight angle, others for diversity
+    qualities: [low, high]
 
 hydra:
   run:
-    dir: data/twin/${generate.name}
+    dir: data/twin/${generate.name}${nser.suffix:${oc.select:controller.name,''}}
   job:
     chdir: false

@@ -17,23 +17,13 @@ from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
 
-import cv2
 import numpy as np
-import pandas as pd
 from omegaconf import DictConfig
 
 from nser.core.errors import ConfigError, DataError, check_choice, check_range
-from nser.core.io import atomic_dir, write_json
+from nser.core.io import atomic_dir, remove_stale_temporaries
 from nser.core.job import cli, to_container
-from nser.data.runs import (
-    RUN_FORMAT_VERSION,
-    check_run,
-    frame_name,
-    spec_hash,
-    write_dataset_yaml,
-    write_table,
-    yolo_label,
-)
+from nser.data.runs import RunWriter, check_run, spec_hash, write_dataset_yaml
 from nser.sim.drone import DroneParams, DroneState, KinematicDrone
 from nser.sim.textures import CARPET_STYLES
 from nser.sim.trajectories import TRAJECTORIES, follow, make_waypoints, reached
@@ -42,6 +32,26 @@ from nser.sim.twin import GIMBAL_RANGE_DEG, QUALITIES, Twin
 log = logging.getLogger(__name__)
 
 CONTROL_DT = 1.0 / 15.0  # processed-frame period of the paper (30 fps stream, every other frame)
+
+
+def teacher_specs(g: Mapping, t: Mapping) -> list[dict]:
+    """Teacher flights: ``runs_per_pose`` jittered runs from each start pose, cycling gimbals and
+    render qualities; the last ``val_runs_per_pose`` runs of each pose form the val split."""
+    from nser.sim.poses import run_seed
+
+    specs = []
+    n, n_val = int(t["runs_per_pose"]), int(t.get("val_runs_per_pose", 0))
+    for pose in t["poses"]:
+        for k in range(n):
+            specs.append({
+                "name": f"teacher_{pose}_{k:03d}", "split": "val" if k >= n - n_val else "train", "kind": "teacher",
+                "pose": str(pose), "seed": run_seed(int(g["seed"]), str(pose), k),
+                "gimbal_deg": float(list(t["gimbals"])[k % len(t["gimbals"])]),
+                "quality": str(list(t["qualities"])[k % len(t["qualities"])]),
+                "image_format": str(g["image_format"]), "table_format": str(g["table_format"]),
+                "randomize_carpet": bool(g.get("randomize_carpet", False)), "distractors": int(g.get("distractors", 0)),
+            })
+    return specs
 
 
 def run_specs(g: Mapping) -> list[dict]:
@@ -102,113 +112,94 @@ def _twin(sim: dict, camera: dict, quality: str, carpet: tuple | None, distracto
     return _TWINS[key]
 
 
-def generate_run(
-    spec: dict, sim: dict, camera: dict, drone_cfg: dict, runs_dir: str, jpeg_quality: int
-) -> dict:
+def _perception_flight(spec: dict, twin: Twin, params: DroneParams, rng: np.random.Generator, writer: RunWriter) -> dict:
+    """A scripted / randomised flight around the car, recorded every ``record_every`` steps."""
+    wps = make_waypoints(spec["trajectory"], rng, max(3, spec["frames"] // 6), params.altitude, spec["gimbal_deg"])
+    start = wps[0]
+    drone = KinematicDrone(params, DroneState(start.x, start.y, params.altitude, start.yaw), seed=spec["seed"])
+    wp_i, step, steps_on_wp = 1, 0, 0
+    while len(writer.rows) < spec["frames"]:
+        s = drone.s
+        pose = (s.x, s.y, s.yaw)
+        wp = wps[wp_i % len(wps)]
+        if reached(pose, wp) or steps_on_wp > 90:
+            wp_i, steps_on_wp = wp_i + 1, 0
+            wp = wps[wp_i % len(wps)]
+        cmd = follow(pose, wp)
+        if step % spec["record_every"] == 0:
+            fr = twin.render(s.x, s.y, s.z, s.yaw, rgb=True)
+            writer.add(fr.rgb, fr.part, _row(s.t, fr, cmd))
+        drone.step(cmd, CONTROL_DT)
+        step += 1
+        steps_on_wp += 1
+    return {"start_pose": {"x": start.x, "y": start.y, "yaw_deg": math.degrees(start.yaw)}}
+
+
+def _row(t: float, fr, cmd) -> dict[str, Any]:
+    return {
+        "t": round(t, 4), "drone_x": fr.drone["x"], "drone_y": fr.drone["y"], "drone_z": fr.drone["z"],
+        "drone_yaw": fr.drone["yaw"], "cam_x": fr.cam_pos[0], "cam_y": fr.cam_pos[1], "cam_z": fr.cam_pos[2],
+        "car_x": fr.car["x"], "car_y": fr.car["y"], "car_yaw": fr.car["yaw"], "gimbal_deg": fr.gimbal_deg,
+        "cmd_roll": int(cmd[0]), "cmd_pitch": int(cmd[1]), "cmd_yaw": int(cmd[2]),
+    }
+
+
+_GOALS: dict[tuple, np.ndarray] = {}
+
+
+def _teacher_flight(spec: dict, twin: Twin, cfg: dict, writer: RunWriter) -> dict:
+    """A closed-loop teacher flight from a start pose; every processed frame and command recorded."""
+    from nser.flight.backends import TwinBackend
+    from nser.flight.controllers import TeacherController, build_perception
+    from nser.flight.goal import capture_goal
+    from nser.flight.loop import fly
+
+    backend = TwinBackend(cfg["sim"], cfg["camera"], cfg["drone"], twin=twin)
+    perception = build_perception(cfg["perception"], twin.intr)
+    key = (spec["gimbal_deg"], spec["quality"], cfg["perception"]["name"])
+    if key not in _GOALS:
+        _GOALS[key] = capture_goal(backend, perception, spec["gimbal_deg"])
+    goal = _GOALS[key]
+    ctrl = TeacherController(perception, twin.intr, goal, cfg["controller"], float(cfg["drone"]["altitude"]), spec["gimbal_deg"])
+    flight = dict(cfg["flight"], gimbal_deg=spec["gimbal_deg"])
+
+    def record(obs, d, row) -> None:
+        fr = backend.frame
+        r = _row(obs.t, fr, d.pcmd)
+        r.update({"valid": bool(d.valid), "error_px": row["ctrl_error_px"], **{k: row[k] for k in row if k.startswith(("kp_", "goal_"))}})
+        writer.add(fr.rgb, fr.part, r)
+
+    res = fly(backend, ctrl, goal, flight, spec["pose"], spec["seed"], on_frame=record, record_rgb=True)
+    st = res.start
+    return {"start_pose": {"x": st["x"], "y": st["y"], "yaw_deg": math.degrees(st["yaw"])}, "status": res.status,
+            "goal_points": goal.tolist(), "controller": cfg["controller"]["name"], "perception": cfg["perception"]["name"]}
+
+
+def generate_run(spec: dict, cfg: dict, runs_dir: str, jpeg_quality: int) -> dict:
     """Fly and record one run into ``runs_dir/<name>`` atomically; returns its statistics."""
     t0 = time.perf_counter()
     rng = np.random.default_rng(spec["seed"])
     carpet = None
     if spec["randomize_carpet"]:
         carpet = (str(rng.choice(CARPET_STYLES)), int(rng.integers(0, 1000)))
-    twin = _twin(sim, camera, spec["quality"], carpet, spec["distractors"])
+    twin = _twin(cfg["sim"], cfg["camera"], spec["quality"], carpet, spec["distractors"])
     twin.set_gimbal(spec["gimbal_deg"])
-    params = DroneParams(**drone_cfg)
-    wps = make_waypoints(
-        spec["trajectory"], rng, max(3, spec["frames"] // 6), params.altitude, spec["gimbal_deg"]
-    )
-    start = wps[0]
-    drone = KinematicDrone(
-        params, DroneState(start.x, start.y, params.altitude, start.yaw), seed=spec["seed"]
-    )
-    rows: list[dict[str, Any]] = []
+    params = DroneParams(**cfg["drone"])
     final = Path(runs_dir) / spec["name"]
-    render_s = 0.0
     with atomic_dir(final) as tmp:
-        for sub in ("images", "masks", "parts", "labels"):
-            (tmp / sub).mkdir()
-        wp_i, step, steps_on_wp = 1, 0, 0
-        while len(rows) < spec["frames"]:
-            s = drone.s
-            pose = (s.x, s.y, s.yaw)
-            wp = wps[wp_i % len(wps)]
-            if reached(pose, wp) or steps_on_wp > 90:
-                wp_i, steps_on_wp = wp_i + 1, 0
-                wp = wps[wp_i % len(wps)]
-            cmd = follow(pose, wp)
-            if step % spec["record_every"] == 0:
-                tr = time.perf_counter()
-                fr = twin.render(s.x, s.y, s.z, s.yaw, rgb=True)
-                render_s += time.perf_counter() - tr
-                i = len(rows)
-                name = frame_name(i)
-                bgr = cv2.cvtColor(fr.rgb, cv2.COLOR_RGB2BGR)
-                params_img = (
-                    [cv2.IMWRITE_JPEG_QUALITY, int(jpeg_quality)]
-                    if spec["image_format"] == "jpg"
-                    else []
-                )
-                cv2.imwrite(str(tmp / "images" / f"{name}.{spec['image_format']}"), bgr, params_img)
-                cv2.imwrite(str(tmp / "masks" / f"{name}.png"), fr.mask.astype(np.uint8) * 255)
-                cv2.imwrite(str(tmp / "parts" / f"{name}.png"), fr.part)
-                (tmp / "labels" / f"{name}.txt").write_text(yolo_label(fr.mask))
-                rows.append(
-                    {
-                        "frame": i,
-                        "t": round(s.t, 4),
-                        "drone_x": s.x,
-                        "drone_y": s.y,
-                        "drone_z": s.z,
-                        "drone_yaw": s.yaw,
-                        "cam_x": fr.cam_pos[0],
-                        "cam_y": fr.cam_pos[1],
-                        "cam_z": fr.cam_pos[2],
-                        "car_x": fr.car["x"],
-                        "car_y": fr.car["y"],
-                        "car_yaw": fr.car["yaw"],
-                        "gimbal_deg": fr.gimbal_deg,
-                        "cmd_roll": int(cmd[0]),
-                        "cmd_pitch": int(cmd[1]),
-                        "cmd_yaw": int(cmd[2]),
-                        "car_pixels": int(fr.mask.sum()),
-                        "front_pixels": int((fr.part == 1).sum()),
-                        "back_pixels": int((fr.part == 2).sum()),
-                    }
-                )
-            drone.step(cmd, CONTROL_DT)
-            step += 1
-            steps_on_wp += 1
-        write_table(pd.DataFrame(rows), tmp, spec["table_format"])
-        intr = twin.intr
-        write_json(
-            tmp / "meta.json",
-            {
-                "format_version": RUN_FORMAT_VERSION,
-                "complete": True,
-                "name": spec["name"],
-                "split": spec["split"],
-                "kind": spec["kind"],
-                "spec": spec,
-                "spec_hash": spec_hash(spec),
-                "n_frames": len(rows),
-                "image_format": spec["image_format"],
-                "intrinsics": intr.to_dict(),
-                "K": intr.K,
-                "gimbal_deg": spec["gimbal_deg"],
-                "quality": spec["quality"],
-                "seed": spec["seed"],
-                "start_pose": {"x": start.x, "y": start.y, "yaw_deg": math.degrees(start.yaw)},
-                "altitude": params.altitude,
-                "carpet": list(carpet) if carpet else dict(sim["carpet"]),
-                "source": "twin",
-            },
-        )
-    return {
-        "name": spec["name"],
-        "frames": len(rows),
-        "seconds": time.perf_counter() - t0,
-        "render_s": render_s,
-    }
+        writer = RunWriter(tmp, spec["image_format"], jpeg_quality)
+        if spec["kind"] == "teacher":
+            info = _teacher_flight(spec, twin, cfg, writer)
+        else:
+            info = _perception_flight(spec, twin, params, rng, writer)
+        writer.finish({
+            "name": spec["name"], "split": spec["split"], "kind": spec["kind"],
+            "spec": spec, "spec_hash": spec_hash(spec),
+            "intrinsics": twin.intr.to_dict(), "K": twin.intr.K, "gimbal_deg": spec["gimbal_deg"],
+            "quality": spec["quality"], "seed": spec["seed"], "altitude": params.altitude,
+            "carpet": list(carpet) if carpet else dict(cfg["sim"]["carpet"]), "source": "twin", **info,
+        }, spec["table_format"])
+    return {"name": spec["name"], "frames": len(writer.rows), "seconds": time.perf_counter() - t0}
 
 
 def _check_writable(root: Path) -> None:
@@ -229,7 +220,16 @@ def run(cfg: DictConfig, out: Path) -> dict:
     _check_writable(out)
     runs_dir = out / "runs"
     runs_dir.mkdir(exist_ok=True)
-    specs = run_specs(g)
+    if stale := remove_stale_temporaries(runs_dir):
+        log.info("removed %d unfinished run folder(s) of an interrupted job", stale)
+    teacher = cfg.get("controller") is not None
+    if teacher:
+        unknown = [p for p in g.teacher.poses if p not in cfg.sim.poses]
+        if unknown:
+            raise ConfigError(f"generate.teacher.poses has unknown poses {unknown}; known poses: {', '.join(cfg.sim.poses)}.")
+        for gd in g.teacher.gimbals:
+            check_range("generate.teacher.gimbals", float(gd), *GIMBAL_RANGE_DEG)
+    specs = teacher_specs(g, g.teacher) if teacher else run_specs(g)
     todo, skipped = [], []
     for spec in specs:
         d = runs_dir / spec["name"]
@@ -238,14 +238,13 @@ def run(cfg: DictConfig, out: Path) -> dict:
             skipped.append(spec["name"])
         else:
             todo.append(spec)
-    sim, camera, drone_cfg = (
-        to_container(cfg.sim),
-        to_container(cfg.camera),
-        to_container(cfg.drone),
-    )
+    jobcfg = {
+        k: to_container(cfg[k]) if cfg.get(k) is not None else None
+        for k in ("sim", "camera", "drone", "controller", "perception", "flight")
+    }
     stats: list[dict] = []
     t0 = time.perf_counter()
-    total = sum(s["frames"] for s in todo)
+    total = len(todo)
     from rich.progress import (
         BarColumn,
         MofNCompleteColumn,
@@ -267,20 +266,20 @@ def run(cfg: DictConfig, out: Path) -> dict:
         if workers <= 1:
             for spec in todo:
                 stats.append(
-                    generate_run(spec, sim, camera, drone_cfg, str(runs_dir), int(g.jpeg_quality))
+                    generate_run(spec, jobcfg, str(runs_dir), int(g.jpeg_quality))
                 )
-                bar.advance(task, spec["frames"])
+                bar.advance(task)
         elif todo:
             with ProcessPoolExecutor(workers, mp_context=get_context("spawn")) as pool:
                 futs = {
                     pool.submit(
-                        generate_run, s, sim, camera, drone_cfg, str(runs_dir), int(g.jpeg_quality)
+                        generate_run, s, jobcfg, str(runs_dir), int(g.jpeg_quality)
                     ): s
                     for s in todo
                 }
                 for fut in as_completed(futs):
                     stats.append(fut.result())
-                    bar.advance(task, futs[fut]["frames"])
+                    bar.advance(task)
     wall = time.perf_counter() - t0
     train = [runs_dir / s["name"] for s in specs if s["split"] == "train"]
     val = [runs_dir / s["name"] for s in specs if s["split"] == "val"]
@@ -288,7 +287,6 @@ def run(cfg: DictConfig, out: Path) -> dict:
     for s in specs:  # everything listed must be complete now
         check_run(runs_dir / s["name"], spec_hash(s))
     frames = sum(st["frames"] for st in stats)
-    render_s = sum(st["render_s"] for st in stats)
     if not specs:
         raise DataError(
             "generate.train_runs and generate.val_runs are both 0: nothing to generate."
@@ -298,10 +296,10 @@ def run(cfg: DictConfig, out: Path) -> dict:
         "generated": len(todo),
         "skipped": len(skipped),
         "frames_generated": frames,
-        "frames_total": sum(s["frames"] for s in specs),
+        "frames_total": sum(check_run(runs_dir / s["name"])["n_frames"] for s in specs),
+        "kind": "teacher" if teacher else "perception",
         "wall_s": round(wall, 2),
         "frames_per_s": round(frames / wall, 2) if wall > 0 and frames else None,
-        "render_ms_per_frame": round(1000 * render_s / frames, 2) if frames else None,
         "dataset_yaml": str(ds),
         "runs_dir": str(runs_dir),
     }

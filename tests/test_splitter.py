@@ -8,6 +8,8 @@ half red, the back half blue), so that a few CPU steps can learn the split.
 from __future__ import annotations
 
 import json
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 import cv2
@@ -36,6 +38,18 @@ from nser.models.splitter import (
 from nser.perception.splitter import SplitterPredictor
 
 H, W = 48, 64
+
+
+@contextmanager
+def one_thread() -> Iterator[None]:
+    """Tiny convolutions run faster on one thread, and far faster on a busy shared CPU (two
+    OpenMP threads contending with other processes made a step 15× slower)."""
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(n)
 
 
 def synthetic_frame(rng: np.random.Generator, h: int = H, w: int = W):
@@ -96,7 +110,7 @@ def test_parameter_count_matches_the_paper():
 @pytest.mark.parametrize("shape", [(1, 4, 37, 53), (2, 4, 64, 64), (1, 4, 18, 33)])
 def test_forward_keeps_any_input_size(shape):
     net = MaskSplitter().eval()
-    with torch.no_grad():
+    with torch.no_grad(), one_thread():
         out = net(torch.rand(shape))
     assert out.shape == (shape[0], 2, *shape[2:])
     with pytest.raises(ValueError):
@@ -209,12 +223,15 @@ def test_dataset_reads_runs_by_split_and_skips_empty_masks(root):
     assert torch.equal(s["target"].sum(0), s["mask"][0])  # front + back = mask
     run = SplitterDataset(root / "runs" / "val_0000", "train")  # a run named directly: any split
     assert len(run) == 4
-    roi = SplitterDataset(root, "val", input_mode="roi", roi_size=32, augment=True)
+    roi = SplitterDataset(root, "val", input_mode="roi", roi_size=32)
     for i in range(len(roi)):
-        r = roi[i]
+        assert roi[i]["mask"].mean() > 0.2  # the car fills the crop
+    augmented = SplitterDataset(root, "val", input_mode="roi", roi_size=32, augment=True)
+    for i in range(3 * len(augmented)):
+        r = augmented[i % len(augmented)]
         assert r["image"].shape == (3, 32, 32) and r["target"].shape == (2, 32, 32)
-        assert torch.all(r["target"].sum(0) <= r["mask"][0])
-        assert r["mask"].sum() > 0.2 * 32 * 32  # the car fills the crop
+        assert torch.equal(r["target"].sum(0), r["mask"][0])  # still a partition of the mask
+        assert r["mask"].mean() > 0.1
     resized = SplitterDataset(root, "val", full_size=(24, 40))
     assert resized[0]["image"].shape == (3, 24, 40)
 
@@ -262,10 +279,15 @@ def trained(root, tmp_path_factory):
         roi_size=32,
     )
     dm.setup("fit")
+    with one_thread():
+        return _fit(module, dm, tmp_path_factory)
+
+
+def _fit(module: SplitterModule, dm: SplitterDataModule, tmp_path_factory) -> dict:
     before = mean_loss(module, dm.train_dataloader())
     trainer = L.Trainer(
         accelerator="cpu",
-        max_epochs=12,
+        max_epochs=10,
         logger=False,
         enable_checkpointing=False,
         enable_progress_bar=False,

@@ -22,6 +22,7 @@ from nser.data.normalization import (
     to_pcmd,
 )
 from nser.data.student_data import (
+    CMD_COLUMNS,
     IMAGENET_MEAN,
     IMAGENET_STD,
     StudentDataModule,
@@ -40,8 +41,17 @@ from nser.models.student import (
     count_params,
 )
 
-torch.set_num_threads(2)
 SIM = CommandBounds.preset("sim")
+CMDS = list(CMD_COLUMNS)
+
+
+@pytest.fixture(autouse=True, scope="module")
+def _one_thread():
+    """One intra-op thread: on a shared 2-core machine spinning OpenMP threads cost 5-10×."""
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(n)
 
 
 # --- synthetic teacher-labelled frames --------------------------------------------------------
@@ -75,9 +85,15 @@ def write_frames(root: Path, n_runs: int = 4, per_run: int = 3, seed: int = 0) -
             }
         )
     rows.append(  # an invalid row whose image does not even exist: must be skipped
-        {"image": str(root / "gone.png"), "run": "run_00", "cmd_roll": 99, "cmd_pitch": 0,
-         "cmd_yaw": 0, "valid": False}
-    )  # fmt: skip
+        {
+            "image": str(root / "gone.png"),
+            "run": "run_00",
+            "cmd_roll": 99,
+            "cmd_pitch": 0,
+            "cmd_yaw": 0,
+            "valid": False,
+        }
+    )
     table = root / "labels.csv"
     pd.DataFrame(rows).to_csv(table, index=False)
     return table
@@ -120,7 +136,7 @@ def test_build_student_rejects_unknown_names():
 @pytest.mark.parametrize("name", ["sim", "real"])
 def test_round_trip_over_the_whole_integer_grid(name):
     b = CommandBounds.preset(name)
-    axes = [np.arange(int(lo), int(hi) + 1) for lo, hi in zip(b.lo, b.hi)]
+    axes = [np.arange(int(lo), int(hi) + 1) for lo, hi in zip(b.lo, b.hi, strict=True)]
     grid = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3)
     y = normalize(grid, b)
     assert y.min() == -1.0 and y.max() == 1.0
@@ -136,7 +152,9 @@ def test_normalize_clips_and_maps_the_ends():
     np.testing.assert_allclose(normalize([[-100, 50, 0]], b)[0, :2], [-1.0, 1.0])
     np.testing.assert_array_equal(to_pcmd([[-3.0, 7.0, 1.0]], b), [[-24, 9, 40]])
     np.testing.assert_allclose(denormalize([0.0, 0.0, 0.0], b), (b.lo + b.hi) / 2)
-    np.testing.assert_array_equal(round_pcmd([150.0, -100.6, 2.5, -2.5, 0.49]), [100, -100, 3, -3, 0])
+    np.testing.assert_array_equal(
+        round_pcmd([150.0, -100.6, 2.5, -2.5, 0.49]), [100, -100, 3, -3, 0]
+    )
     c = np.array([[5.0, -3.0, 12.0]])
     normalize(c, b)
     np.testing.assert_array_equal(c, [[5.0, -3.0, 12.0]])  # never in place
@@ -201,8 +219,9 @@ def test_dataset_x5_augmentation(table):
         assert not torch.equal(a, original)
     assert not torch.equal(copies[0], copies[1])
     assert not torch.equal(ds[6][0], ds[6][0])  # re-drawn at every fetch (every epoch differs)
-    np.testing.assert_allclose(label.numpy(), normalize(df.loc[1, ["cmd_roll", "cmd_pitch", "cmd_yaw"]].to_numpy(float), SIM), atol=1e-6)  # fmt: skip
-    np.testing.assert_array_equal(cmd.numpy(), df.loc[1, ["cmd_roll", "cmd_pitch", "cmd_yaw"]])
+    cmd1 = df.loc[1, CMDS].to_numpy(float)
+    np.testing.assert_allclose(label.numpy(), normalize(cmd1, SIM), atol=1e-6)
+    np.testing.assert_array_equal(cmd.numpy(), cmd1)
     for _ in range(3):  # labels are not normalised again on each fetch (the authors' bug)
         assert torch.equal(ds[5][1], label)
     lo = (0 - IMAGENET_MEAN) / IMAGENET_STD
@@ -233,10 +252,11 @@ def test_bgr_frames_become_rgb(tmp_path):
 
 
 def test_datamodule_computed_bounds_and_split(table):
-    dm = StudentDataModule([table], bounds="computed", val_fraction=0.25, batch_size=4,
-                           num_workers=0, copies=4, seed=0)  # fmt: skip
+    dm = StudentDataModule(
+        [table], bounds="computed", val_fraction=0.25, batch_size=4, num_workers=0, copies=4, seed=0
+    )
     dm.setup("fit")
-    assert dm.bounds == CommandBounds.from_commands(load_label_tables([table])[["cmd_roll", "cmd_pitch", "cmd_yaw"]])  # fmt: skip
+    assert dm.bounds == CommandBounds.from_commands(load_label_tables([table])[CMDS])
     assert len(dm.train_set) == 5 * 9 and len(dm.val_set) == 3
     assert set(dm.train_table["run"]).isdisjoint(dm.val_table["run"])
     x, y, c = next(iter(dm.train_dataloader()))
@@ -248,17 +268,32 @@ def test_tiny_training_lowers_val_loss_and_checkpoint_predicts(table, tmp_path):
     import lightning as L
 
     L.seed_everything(0, verbose=False)
-    # validation on the training frames: with 12 frames this checks that the loop learns
-    dm = StudentDataModule([table], bounds="sim", batch_size=6, num_workers=0, copies=1,
-                           seed=0, val_label_tables=[table])  # fmt: skip
-    model = StudentModule(arch="student_fast", lr=3e-3, bounds=dm.bounds.to_dict())
-    kw = dict(accelerator="cpu", logger=False, enable_checkpointing=False,
-              enable_progress_bar=False, enable_model_summary=False)  # fmt: skip
+    # Validation on the training frames: with 12 frames this checks that the loop learns, not
+    # that it generalises. Input 64² (the frames' own size; both students are size-agnostic)
+    # keeps ~50 steps affordable on 2 CPU cores; eval-mode batch norm needs ~30 steps to settle.
+    dm = StudentDataModule(
+        [table],
+        bounds="sim",
+        batch_size=6,
+        num_workers=0,
+        copies=1,
+        seed=0,
+        val_label_tables=[table],
+        image_size=64,
+    )
+    model = StudentModule(arch="student_fast", bounds=dm.bounds.to_dict(), image_size=64)
+    kw = dict(
+        accelerator="cpu",
+        logger=False,
+        enable_checkpointing=False,
+        enable_progress_bar=False,
+        enable_model_summary=False,
+    )
     before = L.Trainer(**kw).validate(model, datamodule=dm, verbose=False)[0]["val/loss"]
-    trainer = L.Trainer(max_epochs=8, **kw)
+    trainer = L.Trainer(max_epochs=12, num_sanity_val_steps=0, **kw)
     trainer.fit(model, datamodule=dm)
     after = trainer.validate(model, datamodule=dm, verbose=False)[0]
-    assert after["val/loss"] < 0.6 * before
+    assert after["val/loss"] < 0.3 * before
     assert {"val/mae_pcmd", "val/mae_pcmd_roll", "val/mae_pcmd_yaw"} <= set(after)
 
     ckpt = tmp_path / "student.ckpt"

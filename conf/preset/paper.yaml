@@ -6,5 +6,8 @@ generate:
   val_runs: 16
   frames_per_run: 74
   record_every: 2
+  teacher:
+    runs_per_pose: 30          # the paper: 30 runs a pose, 240 runs (74,307 frames)
+    val_runs_per_pose: 3
 eval:
   runs_per_pose: 100     # the paper: 100 runs per start pose (800 flights)

@@ -5,5 +5,8 @@ generate:
   train_runs: 8
   val_runs: 2
   frames_per_run: 30
+  teacher:
+    runs_per_pose: 3
+    val_runs_per_pose: 1
 eval:
   runs_per_pose: 2

@@ -11,6 +11,7 @@ from __future__ import annotations
 import logging
 import os
 import platform
+import signal
 import socket
 import subprocess
 import sys
@@ -27,6 +28,10 @@ from nser.core.io import write_json
 log = logging.getLogger("nser")
 
 CONF_DIR = str(Path(__file__).resolve().parents[2] / "conf")
+
+# ``${nser.suffix:x}`` → "_x" (or "" for an empty x): folder names that depend on a choice
+if not OmegaConf.has_resolver("nser.suffix"):
+    OmegaConf.register_new_resolver("nser.suffix", lambda x: f"_{x}" if x else "")
 
 
 def git_commit() -> str | None:
@@ -121,6 +126,8 @@ def cli(name: str, run: Callable[[DictConfig, Path], dict], config_name: str | N
     import hydra
 
     _precheck_run_dir(sys.argv[1:])
+    # SIGTERM (a scheduler's kill, `timeout`) unwinds like Ctrl-C, so temporary files are removed
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(128 + signal.SIGTERM))
 
     @hydra.main(config_path=CONF_DIR, config_name=config_name or name, version_base="1.3")
     def _main(cfg: DictConfig) -> Any:

@@ -134,7 +134,9 @@ class CommandBounds:
 
     def table(self) -> dict[str, tuple[float, float]]:
         """``{"vx": (min, max), ...}`` in the paper's names, for reports (Table 1 layout)."""
-        return {n: (float(a), float(b)) for n, a, b in zip(PAPER_AXES, self.lo, self.hi)}
+        return {
+            n: (float(a), float(b)) for n, a, b in zip(PAPER_AXES, self.lo, self.hi, strict=True)
+        }
 
     def __eq__(self, other: object) -> bool:
         if not isinstance(other, CommandBounds):
@@ -189,4 +191,3 @@ def round_pcmd(x: ArrayLike) -> np.ndarray:
 def to_pcmd(y: ArrayLike, bounds: CommandBounds) -> np.ndarray:
     """Network output in [−1, 1] (..., 3) → integer PCMD commands (roll, pitch, yaw)."""
     return round_pcmd(denormalize(y, bounds))
-

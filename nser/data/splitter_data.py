@@ -410,13 +410,18 @@ class SplitterDataModule(L.LightningDataModule):
     ) -> None:
         super().__init__()
         check_choice("data.input_mode", input_mode, INPUT_MODES)
-        self.train_sources = [str(p) for p in _as_paths(train_sources)]
-        self.val_sources = None if val_sources is None else [str(p) for p in _as_paths(val_sources)]
+        train_sources = [str(p) for p in _as_paths(train_sources)]  # plain, for the checkpoint
+        if val_sources is not None:
+            val_sources = [str(p) for p in _as_paths(val_sources)]
+        full_size = None if full_size is None else [int(v) for v in full_size]
+        self.save_hyperparameters()
+        self.train_sources: list[str] = train_sources
+        self.val_sources: list[str] | None = val_sources
         self.common = dict(
             input_mode=input_mode,
             roi_size=roi_size,
             roi_margin=roi_margin,
-            full_size=None if full_size is None else [int(v) for v in full_size],
+            full_size=full_size,
             min_mask_pixels=min_mask_pixels,
         )
         self.batch_size = int(batch_size)

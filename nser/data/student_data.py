@@ -70,7 +70,9 @@ def resize_rgb(rgb: np.ndarray, size: int = IMAGE_SIZE) -> np.ndarray:
     if rgb.shape[:2] == (size, size):
         return rgb
     shrink = rgb.shape[0] > size and rgb.shape[1] > size
-    return cv2.resize(rgb, (size, size), interpolation=cv2.INTER_AREA if shrink else cv2.INTER_LINEAR)
+    return cv2.resize(
+        rgb, (size, size), interpolation=cv2.INTER_AREA if shrink else cv2.INTER_LINEAR
+    )
 
 
 def to_tensor(rgb: np.ndarray) -> torch.Tensor:

@@ -10,7 +10,7 @@ perception (the oracle in the twin) measures the image error of any controller f
 from __future__ import annotations
 
 import logging
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 
 from nser.flight.termination import Termination, TerminationConfig
-from nser.perception.base import Perception
+from nser.perception.base import Observation, Perception
 
 log = logging.getLogger(__name__)
 
@@ -48,8 +48,14 @@ def fly(
     seed: int,
     monitor: Perception | None = None,
     video: Path | None = None,
+    on_frame: Callable[[Observation, Any, dict], None] | None = None,
+    record_rgb: bool = False,
 ) -> FlightResult:
-    """Fly one closed-loop flight from start pose ``pose``; returns per-frame rows and status."""
+    """Fly one closed-loop flight from start pose ``pose``; returns per-frame rows and status.
+
+    ``on_frame(obs, decision, row)`` is called for every processed frame (recording);
+    ``record_rgb`` makes the backend render colour even if the controller does not need it.
+    """
     term = Termination(
         TerminationConfig(**dict(flight["termination"])),
         controller.termination_rule,
@@ -60,7 +66,7 @@ def fly(
     if monitor is not None:
         monitor.reset()
     period, duration = float(flight["frame_period_s"]), float(flight["command_duration_s"])
-    need_rgb = bool(controller.needs_rgb or video is not None)
+    need_rgb = bool(controller.needs_rgb or video is not None or record_rgb)
     writer = None
     if video is not None:
         from nser.report.video import VideoWriter
@@ -109,6 +115,8 @@ def fly(
             rows.append(row)
             if writer is not None:
                 writer.write(obs.rgb, kp_m, goal, row)
+            if on_frame is not None:
+                on_frame(obs, d, row)
             if status is None:
                 backend.advance(period)
     except Exception as exc:  # land safely on any error, and report it

@@ -152,7 +152,9 @@ def count_params(model: nn.Module) -> int:
     return int(sum(p.numel() for p in model.parameters()))
 
 
-def count_flops(model: nn.Module, input_shape: tuple[int, ...] = (1, 3, INPUT_SIZE, INPUT_SIZE)) -> int:
+def count_flops(
+    model: nn.Module, input_shape: tuple[int, ...] = (1, 3, INPUT_SIZE, INPUT_SIZE)
+) -> int:
     """FLOPs of one forward pass (2 per multiply-add; convolutions and matmuls, as torch counts)."""
     was_training = model.training
     p = next(model.parameters(), None)

@@ -39,7 +39,7 @@ class SplitterPredictor:
         if not path.is_file():
             raise DataError(
                 f"mask splitter checkpoint {path} does not exist; {TRAIN_HINT} "
-                "(it writes the checkpoint path into its summary.json)."
+                "(its summary.json names the best checkpoint)."
             )
         try:
             # full unpickling: checkpoints are this project's own training outputs, and the

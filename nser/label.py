@@ -1,0 +1,164 @@
+"""``python -m nser.label``: teacher-labelling of recorded frames (twin or real).
+
+Runs NSER-IBVS (``perception=oracle`` on twin runs with part maps, ``perception=learned`` on any
+RGB frames) over every frame of the source runs, in order, and writes the student's label table:
+``labels.csv`` (image, run, frame, cmd_roll, cmd_pitch, cmd_yaw, error_px); frames without a
+target are skipped. It also writes the command-bounds table of what it labelled (paper Table 1):
+``bounds.json`` and ``bounds.md``. Each run's labels are written atomically to
+``runs/<run>.csv``, so an interrupted job resumes.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+import pandas as pd
+from omegaconf import DictConfig
+
+from nser.core.errors import ConfigError, DataError
+from nser.core.io import atomic_write_text, write_json
+from nser.core.job import cli, to_container
+from nser.data.runs import check_run, read_table
+from nser.flight.controllers import TeacherController, build_perception
+from nser.flight.goal import capture_goal, load_goal
+from nser.geometry.camera import Intrinsics
+from nser.perception.base import Observation
+
+log = logging.getLogger(__name__)
+
+AXES = ("cmd_roll", "cmd_pitch", "cmd_yaw")
+
+
+def find_runs(sources: list[str]) -> list[Path]:
+    """Run folders named directly, or all runs under dataset roots (``<root>/runs/*``)."""
+    runs: list[Path] = []
+    for s in sources:
+        p = Path(s)
+        if (p / "meta.json").is_file():
+            runs.append(p)
+        elif (p / "runs").is_dir():
+            runs.extend(sorted(d for d in (p / "runs").iterdir() if d.is_dir() and not d.name.startswith(".")))
+        else:
+            raise DataError(f"label.source {p} is neither a run folder (with meta.json) nor a dataset root (with runs/); record or generate data there first.")
+    if not runs:
+        raise DataError(f"label.source {sources} holds no runs.")
+    return runs
+
+
+def bounds_table(df: pd.DataFrame) -> dict[str, dict[str, int]]:
+    """Min/max of each labelled command (paper Table 1: vx = roll, vy = pitch, wz = yaw)."""
+    return {ax: {"min": int(df[ax].min()), "max": int(df[ax].max())} for ax in AXES} if len(df) else {}
+
+
+def bounds_markdown(b: dict, title: str = "Labelled") -> str:
+    head = "| | vx min | vx max | vy min | vy max | wz min | wz max |\n| --- | --- | --- | --- | --- | --- | --- |\n"
+    if not b:
+        return head + f"| {title} | – | – | – | – | – | – |\n"
+    vals = " | ".join(f"{b[a]['min']} | {b[a]['max']}" for a in AXES)
+    return head + f"| {title} | {vals} |\n"
+
+
+class _Goals:
+    """Goal features per (resolution, gimbal): from goal.file, or captured in the twin."""
+
+    def __init__(self, c: dict, perception_cfg: dict) -> None:
+        self.c, self.pcfg, self.cache = c, perception_cfg, {}
+
+    def get(self, intr: Intrinsics, gimbal: float) -> np.ndarray:
+        key = (intr.width, intr.height, gimbal)
+        if key not in self.cache:
+            f = self.c.get("goal", {}).get("file")
+            if f:
+                self.cache[key] = load_goal(Path(f), intr)
+            else:
+                from nser.flight.backends import TwinBackend
+
+                cam = dict(self.c["camera"], width=intr.width, height=intr.height)
+                be = TwinBackend(self.c["sim"], cam, self.c["drone"])
+                try:
+                    self.cache[key] = capture_goal(be, build_perception(self.pcfg, be.intr), gimbal)
+                finally:
+                    be.close()
+        return self.cache[key]
+
+
+def label_run(run: Path, c: dict, goals: _Goals) -> pd.DataFrame:
+    meta = check_run(run)
+    it = meta.get("intrinsics")
+    if not it:
+        raise DataError(f"{run}/meta.json has no intrinsics; the run format needs them (width, height, f, cx, cy).")
+    intr = Intrinsics(int(it["width"]), int(it["height"]), float(it["f"]), float(it["cx"]), float(it["cy"]))
+    gimbal = float(meta.get("gimbal_deg", c["flight"]["gimbal_deg"]))
+    perception = build_perception(c["perception"], intr)
+    if c["perception"]["name"] == "oracle" and not (run / "parts").is_dir():
+        raise DataError(f"{run} has no parts/ (ground truth), so perception=oracle cannot label it; use perception=learned.")
+    ctrl = TeacherController(perception, intr, goals.get(intr, gimbal), c["controller"], float(meta.get("altitude", c["drone"]["altitude"])), gimbal)
+    ctrl.reset()
+    table = read_table(run)
+    ext = meta.get("image_format", "jpg")
+    rows = []
+    for i in table["frame"].astype(int):
+        img = run / "images" / f"{i:06d}.{ext}"
+        part = None
+        if c["perception"]["name"] == "oracle":
+            part = cv2.imread(str(run / "parts" / f"{i:06d}.png"), cv2.IMREAD_UNCHANGED)
+        rgb = None if not perception.needs_rgb else cv2.cvtColor(cv2.imread(str(img)), cv2.COLOR_BGR2RGB)
+        d = ctrl(Observation(t=float(i), rgb=rgb, part=part))
+        if not d.valid:
+            continue
+        rows.append({"image": str(img.resolve()), "run": meta.get("name", run.name), "frame": int(i),
+                     "cmd_roll": int(d.pcmd[0]), "cmd_pitch": int(d.pcmd[1]), "cmd_yaw": int(d.pcmd[2]),
+                     "error_px": round(float(d.error_norm), 3)})
+    return pd.DataFrame(rows, columns=["image", "run", "frame", *AXES, "error_px"])
+
+
+def run(cfg: DictConfig, out: Path) -> dict:
+    c = to_container(cfg)
+    src = c["label"]["source"]
+    if not src:
+        raise ConfigError("label.source is not set: give a dataset root or run folder(s) (label.source=DIR or label.source=[A,B]).")
+    runs = find_runs([src] if isinstance(src, str) else list(src))
+    goals = _Goals(c, c["perception"])
+    per_run = out / "runs"
+    per_run.mkdir(parents=True, exist_ok=True)
+    tables, skipped = [], 0
+    from rich.progress import Progress
+
+    with Progress(disable=not c["label"]["progress"]) as bar:
+        task = bar.add_task(f"label {len(runs)} runs ({c['perception']['name']})", total=len(runs))
+        for r in runs:
+            f = per_run / f"{r.name}.csv"
+            if f.is_file():
+                df = pd.read_csv(f)
+                skipped += 1
+            else:
+                df = label_run(r, c, goals)
+                atomic_write_text(f, df.to_csv(index=False))
+            tables.append(df)
+            bar.advance(task)
+    labels = pd.concat(tables, ignore_index=True) if tables else pd.DataFrame()
+    atomic_write_text(out / "labels.csv", labels.to_csv(index=False))
+    frames = sum(int(check_run(r)["n_frames"]) for r in runs)
+    b = bounds_table(labels)
+    write_json(out / "bounds.json", {"bounds": b, "frames_labelled": len(labels)})
+    atomic_write_text(out / "bounds.md", "Command bounds of the labelled frames (paper Table 1 layout):\n\n" + bounds_markdown(b))
+    if len(labels) == 0:
+        raise DataError(f"no frame of {len(runs)} runs had a target, so nothing was labelled; check the perception and the frames.")
+    return {"runs": len(runs), "runs_resumed": skipped, "frames": frames, "labelled": len(labels),
+            "skipped_no_target": frames - len(labels), "labels_csv": str(out / "labels.csv"), "bounds": b,
+            "mean_error_px": float(labels["error_px"].mean()) if len(labels) else math.nan}
+
+
+def main() -> Any:
+    return cli("label", run)
+
+
+if __name__ == "__main__":
+    main()
+
+
