@@ -18,6 +18,7 @@ eval:
   workers: 2
   video: false
   progress: true
+ckpt: null           # controller=student: the student checkpoint
 goal:
   file: null
 

@@ -11,13 +11,14 @@ defaults:
   - override hydra/job_logging: nser
 
 label:
-  source: null     # dataset root (with runs/) or run folder(s); e.g. data/twin/quick_teacher
+  name: default    # output data/labels/<name> (where the student experiments look)
+  source: data/twin/${label.name}_teacher   # dataset root (with runs/) or run folder(s)
   progress: true
 goal:
   file: null       # goal keypoints JSON (real frames); null = capture from the twin's goal pose
 
 hydra:
   run:
-    dir: data/labels/${perception.name}_${now:%Y-%m-%d_%H-%M-%S}
+    dir: data/labels/${label.name}
   job:
     chdir: false

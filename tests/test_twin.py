@@ -149,3 +149,24 @@ def test_gym_env_reset_and_step(sim_cfg, camera_cfg, drone_cfg):
         assert np.array_equal(o1["pose"], o2["pose"])
     finally:
         env.close()
+
+
+def test_shifted_twin_keeps_ground_truth_aligned(sim_cfg, camera_cfg):
+    from hydra import compose, initialize_config_dir
+    from omegaconf import OmegaConf
+
+    from conftest import CONF
+    from nser.sim.twin import Twin
+
+    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
+        shifted = OmegaConf.to_container(compose(config_name="fly", overrides=["sim=twin_shifted"]).sim, resolve=True)
+    cam = dict(camera_cfg, width=320, height=180)
+    with Twin(shifted, cam) as ts, Twin(sim_cfg, cam) as tw:
+        g = Pose2D.from_cfg(sim_cfg["goal"])
+        a, b = ts.render(g.x, g.y, 1.1, g.yaw), tw.render(g.x, g.y, 1.1, g.yaw)
+        assert np.array_equal((a.part == 1) | (a.part == 2), a.mask)
+        assert np.abs(a.rgb.astype(int) - b.rgb.astype(int)).mean() > 10  # a real appearance shift
+        inter = (a.mask & b.mask).sum() / (a.mask | b.mask).sum()
+        assert inter > 0.6  # the same car, slightly displaced by the lens distortion
+        # the car's pixels in the shifted frame are car-coloured (GT warped with the image)
+        assert a.rgb[a.mask][:, 2].mean() > a.rgb[~a.mask][:, 2].mean()

@@ -11,3 +11,5 @@ generate:
     val_runs_per_pose: 3
 eval:
   runs_per_pose: 100     # the paper: 100 runs per start pose (800 flights)
+label:
+  name: paper

@@ -10,3 +10,5 @@ generate:
     val_runs_per_pose: 1
 eval:
   runs_per_pose: 2
+label:
+  name: quick

@@ -185,14 +185,15 @@ class Scene:
         near: float,
         far: float,
         light: dict,
+        renderer: int = pb.ER_TINY_RENDERER,
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """TinyRenderer image of the objects: RGB (H, W, 3), linear depth, body-id segmentation."""
+        """Image of the objects (TinyRenderer, or EGL): RGB (H, W, 3), linear depth, body ids."""
         img = pb.getCameraImage(
             intr.width,
             intr.height,
             gl_view_matrix(cam_pos, R_wc),
             gl_projection_matrix(intr, near, far),
-            renderer=pb.ER_TINY_RENDERER,
+            renderer=renderer,
             shadow=int(light.get("shadow", 0)),
             lightDirection=list(light.get("direction", (0.3, -0.4, 1.0))),
             lightColor=list(light.get("color", (1.0, 1.0, 1.0))),

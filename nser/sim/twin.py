@@ -22,6 +22,7 @@ import pybullet as pb
 from nser.core.errors import ConfigError, check_choice, check_range
 from nser.geometry.camera import Intrinsics, camera_rotation
 from nser.geometry.obb import PART_BACK, PART_FRONT
+from nser.sim import appearance
 from nser.sim.room import Lighting, RoomGeometry, RoomRenderer
 from nser.sim.scene import Scene
 from nser.sim.textures import carpet_texture, floor_texture, wall_texture
@@ -98,6 +99,7 @@ class Twin:
             self.geo.carpet_size,
         )
         self._renderer = self._pick_renderer(str(sim.get("renderer", "tiny")))
+        self._rng = np.random.default_rng(int(sim.get("seed", 0)) + 17)
         seed = int(sim.get("seed", 0))
         ppm = float(self.q["texture_ppm"])
         self.textures = (
@@ -175,7 +177,7 @@ class Twin:
         ss = int(self.q.get("supersample", 1)) if rgb else 1
         intr = self.intr.scaled(ss) if ss > 1 else self.intr
         light = dict(self.q["lighting"])
-        obj_rgb, obj_depth, seg = self.scene.render(intr, cam_pos, R, self.near, self.far, light)
+        obj_rgb, obj_depth, seg = self.scene.render(intr, cam_pos, R, self.near, self.far, light, self._renderer)
         part = self._part_map(seg, obj_depth, intr, cam_pos, R)
         depth = np.where(seg >= 0, obj_depth, np.float32(np.inf))
         image = None

@@ -107,3 +107,58 @@ def train_splitter_task(c: dict, out: Path) -> dict[str, Any]:
     ev = evaluate_splitter(res["best_checkpoint"], d["root"], int(c["eval"]["max_frames"]))
     log.info("splitter held-out IoU front %.3f back %.3f", ev["iou_front"], ev["iou_back"])
     return {**res, "held_out": ev, "objective": ev["iou_parts"]}
+
+
+REAL_DATA_HINT = (
+    "Record real flights with `python -m nser.fly backend=olympe fly.record=true` (a real Anafi or "
+    "Sphinx, in the drone environment) and label them with `python -m nser.label "
+    "label.source=data/real perception=learned hydra.run.dir=data/real/labels`; or use the twin's "
+    "stand-in for the real domain (an appearance shift, not real data): `python -m nser.generate "
+    "controller=teacher sim=twin_shifted generate.name=shifted`, then `python -m nser.label "
+    "label.name=shifted label.source=data/twin/shifted_teacher`, and pass "
+    "data.labels=[data/labels/shifted/labels.csv]."
+)
+
+
+def _check_labels(paths: list[str], real: bool) -> None:
+    for p in paths:
+        if not Path(p).is_file():
+            hint = REAL_DATA_HINT if real else (
+                "Create it with `python -m nser.generate controller=teacher` (teacher flights) and "
+                "`python -m nser.label` (teacher labels), or pass data.labels=[PATH]."
+            )
+            raise DataError(f"the label table {p} does not exist. {hint}")
+
+
+def train_student_task(c: dict, out: Path) -> dict[str, Any]:
+    import lightning as L
+    import torch
+
+    from nser.data.student_data import StudentDataModule
+    from nser.models.student import StudentModule
+    from nser.training.lightning_runner import fit
+
+    L.seed_everything(int(c.get("seed", 0)), workers=True)
+    d, m = c["data"], c["model"]
+    _check_labels(list(d["labels"]), bool(c.get("real_data_hint", False)))
+    dm = StudentDataModule(
+        label_tables=list(d["labels"]), bounds=d["bounds"], val_fraction=float(d["val_fraction"]),
+        batch_size=int(d["batch_size"]), num_workers=int(d["num_workers"]), copies=int(d["copies"]),
+        seed=int(c.get("seed", 0)), image_size=int(d["image_size"]), val_label_tables=d.get("val_labels"),
+    )
+    module = StudentModule(arch=m["arch"], lr=float(m["lr"]), bounds=dm.bounds.to_dict(),
+                           weight_decay=float(m["weight_decay"]), image_size=int(d["image_size"]))
+    init = c.get("init_checkpoint")
+    if init:
+        if not Path(str(init)).is_file():
+            raise DataError(f"init_checkpoint={init} does not exist; it is the best checkpoint of `python -m nser.train experiment=student_pretrain_sim` (see its summary.json).")
+        state = torch.load(str(init), map_location="cpu", weights_only=False)
+        try:
+            arch = state["hyper_parameters"]["arch"]
+            if arch != m["arch"]:
+                raise DataError(f"init_checkpoint {init} holds a {arch} student but model.arch={m['arch']}; set model.arch={arch}.")
+            module.load_state_dict(state["state_dict"])
+        except (KeyError, RuntimeError) as exc:
+            raise DataError(f"init_checkpoint {init} is not a student checkpoint of this project ({exc}).") from exc
+    res = fit(module, dm, c, out, monitor=str(c.get("monitor", "val/loss")), mode="min", early_stopping=c.get("early_stopping"))
+    return {**res, "data": dm.describe(), "init_checkpoint": init}

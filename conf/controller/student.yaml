@@ -1,0 +1,4 @@
+# The student CNN: frame → commands (controller=student ckpt=PATH)
+name: student
+checkpoint: ${oc.select:ckpt,null}
+device: cpu

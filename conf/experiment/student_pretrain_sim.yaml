@@ -1,0 +1,22 @@
+# @package _global_
+# The student on teacher labels from twin flights (nser.generate controller=teacher → nser.label)
+task: student
+experiment_name: student_pretrain_sim
+data:
+  labels: [data/labels/default/labels.csv]   # label tables from python -m nser.label
+  val_labels: null         # null: split the runs of `labels` (val_fraction); or separate tables
+  bounds: sim              # sim | real (paper Table 1) | computed (min/max of the labels)
+  val_fraction: 0.15       # by run: frames of one run never on both sides
+  batch_size: 32
+  num_workers: 2
+  copies: 4                # ×5 augmentation: 4 augmented copies + the original, redrawn every epoch
+  image_size: 224
+model:
+  arch: student            # student (the paper's, 1,715,843 params) | student_fast
+  lr: 1.0e-3
+  weight_decay: 0.0
+init_checkpoint: null      # start from this student checkpoint (fine-tuning)
+early_stopping: {enabled: true, patience: 3, min_delta: 1.0e-4}
+trainer:
+  max_epochs: 30
+monitor: val/loss

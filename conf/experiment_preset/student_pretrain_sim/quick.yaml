@@ -1,0 +1,9 @@
+# @package _global_
+data:
+  labels: [data/labels/quick/labels.csv]
+  copies: 1
+  batch_size: 16
+model:
+  arch: student_fast
+trainer:
+  max_epochs: 6

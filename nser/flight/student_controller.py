@@ -1,0 +1,54 @@
+"""The student in the loop: frame → CNN → de-normalised integer PCMD (no perception, no IBVS).
+
+It flies under the student termination rule (|each of the last 5 commands| ≤ 1, held 3 s). In
+the twin, the flight loop's oracle monitor still measures the image error for the metrics (the
+paper computed the student's metrics offline the same way).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from nser.core.errors import DataError
+from nser.flight.controllers import Decision
+from nser.geometry.camera import Intrinsics
+from nser.perception.base import Observation
+
+
+class StudentController:
+    termination_rule = "student"
+    needs_rgb = True
+
+    def __init__(self, module: Any) -> None:
+        self.module = module.eval()
+
+    @classmethod
+    def from_config(cls, cfg: Mapping[str, Any], intr: Intrinsics) -> StudentController:
+        from nser.models.student import StudentModule
+
+        ckpt = cfg.get("checkpoint")
+        if not ckpt:
+            raise DataError("controller=student needs a checkpoint: pass ckpt=PATH (the best_checkpoint of `python -m nser.train experiment=student_pretrain_sim`, in its summary.json).")
+        if not Path(str(ckpt)).is_file():
+            raise DataError(f"student checkpoint {ckpt} does not exist; train one with `python -m nser.train experiment=student_pretrain_sim`.")
+        try:
+            module = StudentModule.load_from_checkpoint(str(ckpt), map_location=str(cfg.get("device", "cpu")), weights_only=False)
+        except Exception as exc:  # noqa: BLE001 - any unreadable file gets the same clear message
+            raise DataError(f"{ckpt} is not a student checkpoint of this project ({type(exc).__name__}: {exc}); it comes from `python -m nser.train experiment=student_pretrain_sim`.") from exc
+        return cls(module)
+
+    def reset(self) -> None:
+        pass
+
+    def __call__(self, obs: Observation) -> Decision:
+        if obs.rgb is None:
+            raise DataError("controller=student needs RGB frames, and the backend gave none.")
+        pcmd = np.asarray(self.module.predict_pcmd(obs.rgb), dtype=np.int64)
+        if not np.all(np.isfinite(pcmd)):
+            pcmd = np.zeros(3, np.int64)
+        pcmd = np.clip(pcmd, -100, 100)
+        return Decision(pcmd, pcmd.astype(float), None, None, None, None, True)
