@@ -42,8 +42,14 @@ class Annotator:
     def __init__(self, run_dir: Path, overwrite: bool = False) -> None:
         self.run = Path(run_dir)
         if not (self.run / "images").is_dir() or not (self.run / "masks").is_dir():
-            raise DataError(f"{self.run} must hold images/ and masks/ (car masks 0/255, e.g. from YOLO); it does not.")
-        self.frames = sorted(p for p in (self.run / "images").iterdir() if p.suffix.lower() in (".jpg", ".jpeg", ".png"))
+            raise DataError(
+                f"{self.run} must hold images/ and masks/ (car masks 0/255, e.g. from YOLO); it does not."
+            )
+        self.frames = sorted(
+            p
+            for p in (self.run / "images").iterdir()
+            if p.suffix.lower() in (".jpg", ".jpeg", ".png")
+        )
         if not self.frames:
             raise DataError(f"{self.run}/images holds no jpg or png frames.")
         (self.run / "parts").mkdir(exist_ok=True)
@@ -53,7 +59,9 @@ class Annotator:
         p = self.run / "masks" / f"{self.frames[i].stem}.png"
         m = cv2.imread(str(p), cv2.IMREAD_UNCHANGED)
         if m is None:
-            raise DataError(f"mask {p} is missing or unreadable; every frame needs a car mask (0/255 PNG).")
+            raise DataError(
+                f"mask {p} is missing or unreadable; every frame needs a car mask (0/255 PNG)."
+            )
         return m > 0
 
     def part_path(self, i: int) -> Path:
@@ -75,7 +83,9 @@ class Annotator:
         over[m] = (0.5 * over[m] + (0, 110, 0)).astype(np.uint8)
         if self.part_path(i).is_file():
             part = cv2.imread(str(self.part_path(i)), cv2.IMREAD_UNCHANGED)
-            over[part == PART_FRONT] = (0.5 * img[part == PART_FRONT] + (0, 0, 127)).astype(np.uint8)
+            over[part == PART_FRONT] = (0.5 * img[part == PART_FRONT] + (0, 0, 127)).astype(
+                np.uint8
+            )
             over[part == PART_BACK] = (0.5 * img[part == PART_BACK] + (127, 0, 0)).astype(np.uint8)
         return cv2.imencode(".png", over)[1].tobytes()
 
@@ -113,7 +123,11 @@ def make_server(ann: Annotator, host: str, port: int) -> ThreadingHTTPServer:
         def do_GET(self) -> None:  # noqa: N802
             if self.path in ("/", "/index.html"):
                 start = next((k for k in range(len(ann.frames)) if not ann.done(k)), 0)
-                page = PAGE % {"n": len(ann.frames), "run": html.escape(str(ann.run)), "start": start}
+                page = PAGE % {
+                    "n": len(ann.frames),
+                    "run": html.escape(str(ann.run)),
+                    "start": start,
+                }
                 return self._send(200, page.encode(), "text/html; charset=utf-8")
             if self.path.startswith("/frame/"):
                 try:
@@ -132,8 +146,14 @@ def make_server(ann: Annotator, host: str, port: int) -> ThreadingHTTPServer:
                 ann.annotate(i, (float(d["x"]), float(d["y"])))
             except (ValueError, KeyError, IndexError, DataError) as exc:
                 return self._send(400, json.dumps({"error": str(exc)}).encode(), "application/json")
-            nxt = next((k for k in range(i + 1, len(ann.frames)) if not ann.done(k)), len(ann.frames))
-            self._send(200, json.dumps({"saved": ann.part_path(i).name, "next": nxt}).encode(), "application/json")
+            nxt = next(
+                (k for k in range(i + 1, len(ann.frames)) if not ann.done(k)), len(ann.frames)
+            )
+            self._send(
+                200,
+                json.dumps({"saved": ann.part_path(i).name, "next": nxt}).encode(),
+                "application/json",
+            )
 
     return ThreadingHTTPServer((host, port), Handler)
 
@@ -141,7 +161,9 @@ def make_server(ann: Annotator, host: str, port: int) -> ThreadingHTTPServer:
 def run(cfg: DictConfig, out: Path) -> dict:
     a = to_container(cfg)["annotate"]
     if not a.get("source"):
-        raise ConfigError("annotate.source is not set: give the run folder with images/ and masks/ (annotate.source=DIR).")
+        raise ConfigError(
+            "annotate.source is not set: give the run folder with images/ and masks/ (annotate.source=DIR)."
+        )
     ann = Annotator(Path(a["source"]), bool(a.get("overwrite", False)))
     fp, pf = a.get("front_point"), a.get("points_file")
     if fp is not None or pf:
@@ -149,7 +171,9 @@ def run(cfg: DictConfig, out: Path) -> dict:
             table = pd.read_csv(pf)
             missing = {"image", "x", "y"} - set(table.columns)
             if missing:
-                raise DataError(f"points file {pf} lacks the columns {sorted(missing)} (needs image,x,y).")
+                raise DataError(
+                    f"points file {pf} lacks the columns {sorted(missing)} (needs image,x,y)."
+                )
             points = {Path(str(r.image)).stem: (float(r.x), float(r.y)) for r in table.itertuples()}
         else:
             if len(fp) != 2:
@@ -164,10 +188,18 @@ def run(cfg: DictConfig, out: Path) -> dict:
                 continue
             ann.annotate(i, xy)
             written += 1
-        return {"mode": "batch", "frames": len(ann.frames), "written": written, "parts_dir": str(ann.run / "parts")}
+        return {
+            "mode": "batch",
+            "frames": len(ann.frames),
+            "written": written,
+            "parts_dir": str(ann.run / "parts"),
+        }
     server = make_server(ann, str(a["host"]), int(a["port"]))
     url = f"http://{a['host']}:{server.server_address[1]}/"
-    print(f"\nAnnotate {len(ann.frames)} frames at {url}  (over SSH: ssh -L {a['port']}:127.0.0.1:{a['port']} <host>). Ctrl-C to stop.\n", flush=True)
+    print(
+        f"\nAnnotate {len(ann.frames)} frames at {url}  (over SSH: ssh -L {a['port']}:127.0.0.1:{a['port']} <host>). Ctrl-C to stop.\n",
+        flush=True,
+    )
     thread = threading.Thread(target=server.serve_forever, daemon=True)
     thread.start()
     try:
@@ -176,7 +208,11 @@ def run(cfg: DictConfig, out: Path) -> dict:
         pass
     finally:
         server.shutdown()
-    return {"mode": "web", "frames": len(ann.frames), "annotated": sum(ann.done(i) for i in range(len(ann.frames)))}
+    return {
+        "mode": "web",
+        "frames": len(ann.frames),
+        "annotated": sum(ann.done(i) for i in range(len(ann.frames))),
+    }
 
 
 def main() -> Any:

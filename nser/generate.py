@@ -43,14 +43,21 @@ def teacher_specs(g: Mapping, t: Mapping) -> list[dict]:
     n, n_val = int(t["runs_per_pose"]), int(t.get("val_runs_per_pose", 0))
     for pose in t["poses"]:
         for k in range(n):
-            specs.append({
-                "name": f"teacher_{pose}_{k:03d}", "split": "val" if k >= n - n_val else "train", "kind": "teacher",
-                "pose": str(pose), "seed": run_seed(int(g["seed"]), str(pose), k),
-                "gimbal_deg": float(list(t["gimbals"])[k % len(t["gimbals"])]),
-                "quality": str(list(t["qualities"])[k % len(t["qualities"])]),
-                "image_format": str(g["image_format"]), "table_format": str(g["table_format"]),
-                "randomize_carpet": bool(g.get("randomize_carpet", False)), "distractors": int(g.get("distractors", 0)),
-            })
+            specs.append(
+                {
+                    "name": f"teacher_{pose}_{k:03d}",
+                    "split": "val" if k >= n - n_val else "train",
+                    "kind": "teacher",
+                    "pose": str(pose),
+                    "seed": run_seed(int(g["seed"]), str(pose), k),
+                    "gimbal_deg": float(list(t["gimbals"])[k % len(t["gimbals"])]),
+                    "quality": str(list(t["qualities"])[k % len(t["qualities"])]),
+                    "image_format": str(g["image_format"]),
+                    "table_format": str(g["table_format"]),
+                    "randomize_carpet": bool(g.get("randomize_carpet", False)),
+                    "distractors": int(g.get("distractors", 0)),
+                }
+            )
     return specs
 
 
@@ -112,11 +119,17 @@ def _twin(sim: dict, camera: dict, quality: str, carpet: tuple | None, distracto
     return _TWINS[key]
 
 
-def _perception_flight(spec: dict, twin: Twin, params: DroneParams, rng: np.random.Generator, writer: RunWriter) -> dict:
+def _perception_flight(
+    spec: dict, twin: Twin, params: DroneParams, rng: np.random.Generator, writer: RunWriter
+) -> dict:
     """A scripted / randomised flight around the car, recorded every ``record_every`` steps."""
-    wps = make_waypoints(spec["trajectory"], rng, max(3, spec["frames"] // 6), params.altitude, spec["gimbal_deg"])
+    wps = make_waypoints(
+        spec["trajectory"], rng, max(3, spec["frames"] // 6), params.altitude, spec["gimbal_deg"]
+    )
     start = wps[0]
-    drone = KinematicDrone(params, DroneState(start.x, start.y, params.altitude, start.yaw), seed=spec["seed"])
+    drone = KinematicDrone(
+        params, DroneState(start.x, start.y, params.altitude, start.yaw), seed=spec["seed"]
+    )
     wp_i, step, steps_on_wp = 1, 0, 0
     while len(writer.rows) < spec["frames"]:
         s = drone.s
@@ -137,10 +150,21 @@ def _perception_flight(spec: dict, twin: Twin, params: DroneParams, rng: np.rand
 
 def _row(t: float, fr, cmd) -> dict[str, Any]:
     return {
-        "t": round(t, 4), "drone_x": fr.drone["x"], "drone_y": fr.drone["y"], "drone_z": fr.drone["z"],
-        "drone_yaw": fr.drone["yaw"], "cam_x": fr.cam_pos[0], "cam_y": fr.cam_pos[1], "cam_z": fr.cam_pos[2],
-        "car_x": fr.car["x"], "car_y": fr.car["y"], "car_yaw": fr.car["yaw"], "gimbal_deg": fr.gimbal_deg,
-        "cmd_roll": int(cmd[0]), "cmd_pitch": int(cmd[1]), "cmd_yaw": int(cmd[2]),
+        "t": round(t, 4),
+        "drone_x": fr.drone["x"],
+        "drone_y": fr.drone["y"],
+        "drone_z": fr.drone["z"],
+        "drone_yaw": fr.drone["yaw"],
+        "cam_x": fr.cam_pos[0],
+        "cam_y": fr.cam_pos[1],
+        "cam_z": fr.cam_pos[2],
+        "car_x": fr.car["x"],
+        "car_y": fr.car["y"],
+        "car_yaw": fr.car["yaw"],
+        "gimbal_deg": fr.gimbal_deg,
+        "cmd_roll": int(cmd[0]),
+        "cmd_pitch": int(cmd[1]),
+        "cmd_yaw": int(cmd[2]),
     }
 
 
@@ -160,19 +184,39 @@ def _teacher_flight(spec: dict, twin: Twin, cfg: dict, writer: RunWriter) -> dic
     if key not in _GOALS:
         _GOALS[key] = capture_goal(backend, perception, spec["gimbal_deg"])
     goal = _GOALS[key]
-    ctrl = TeacherController(perception, twin.intr, goal, cfg["controller"], float(cfg["drone"]["altitude"]), spec["gimbal_deg"])
+    ctrl = TeacherController(
+        perception,
+        twin.intr,
+        goal,
+        cfg["controller"],
+        float(cfg["drone"]["altitude"]),
+        spec["gimbal_deg"],
+    )
     flight = dict(cfg["flight"], gimbal_deg=spec["gimbal_deg"])
 
     def record(obs, d, row) -> None:
         fr = backend.frame
         r = _row(obs.t, fr, d.pcmd)
-        r.update({"valid": bool(d.valid), "error_px": row["ctrl_error_px"], **{k: row[k] for k in row if k.startswith(("kp_", "goal_"))}})
+        r.update(
+            {
+                "valid": bool(d.valid),
+                "error_px": row["ctrl_error_px"],
+                **{k: row[k] for k in row if k.startswith(("kp_", "goal_"))},
+            }
+        )
         writer.add(fr.rgb, fr.part, r)
 
-    res = fly(backend, ctrl, goal, flight, spec["pose"], spec["seed"], on_frame=record, record_rgb=True)
+    res = fly(
+        backend, ctrl, goal, flight, spec["pose"], spec["seed"], on_frame=record, record_rgb=True
+    )
     st = res.start
-    return {"start_pose": {"x": st["x"], "y": st["y"], "yaw_deg": math.degrees(st["yaw"])}, "status": res.status,
-            "goal_points": goal.tolist(), "controller": cfg["controller"]["name"], "perception": cfg["perception"]["name"]}
+    return {
+        "start_pose": {"x": st["x"], "y": st["y"], "yaw_deg": math.degrees(st["yaw"])},
+        "status": res.status,
+        "goal_points": goal.tolist(),
+        "controller": cfg["controller"]["name"],
+        "perception": cfg["perception"]["name"],
+    }
 
 
 def generate_run(spec: dict, cfg: dict, runs_dir: str, jpeg_quality: int) -> dict:
@@ -192,13 +236,25 @@ def generate_run(spec: dict, cfg: dict, runs_dir: str, jpeg_quality: int) -> dic
             info = _teacher_flight(spec, twin, cfg, writer)
         else:
             info = _perception_flight(spec, twin, params, rng, writer)
-        writer.finish({
-            "name": spec["name"], "split": spec["split"], "kind": spec["kind"],
-            "spec": spec, "spec_hash": spec_hash(spec),
-            "intrinsics": twin.intr.to_dict(), "K": twin.intr.K, "gimbal_deg": spec["gimbal_deg"],
-            "quality": spec["quality"], "seed": spec["seed"], "altitude": params.altitude,
-            "carpet": list(carpet) if carpet else dict(cfg["sim"]["carpet"]), "source": "twin", **info,
-        }, spec["table_format"])
+        writer.finish(
+            {
+                "name": spec["name"],
+                "split": spec["split"],
+                "kind": spec["kind"],
+                "spec": spec,
+                "spec_hash": spec_hash(spec),
+                "intrinsics": twin.intr.to_dict(),
+                "K": twin.intr.K,
+                "gimbal_deg": spec["gimbal_deg"],
+                "quality": spec["quality"],
+                "seed": spec["seed"],
+                "altitude": params.altitude,
+                "carpet": list(carpet) if carpet else dict(cfg["sim"]["carpet"]),
+                "source": "twin",
+                **info,
+            },
+            spec["table_format"],
+        )
     return {"name": spec["name"], "frames": len(writer.rows), "seconds": time.perf_counter() - t0}
 
 
@@ -226,7 +282,9 @@ def run(cfg: DictConfig, out: Path) -> dict:
     if teacher:
         unknown = [p for p in g.teacher.poses if p not in cfg.sim.poses]
         if unknown:
-            raise ConfigError(f"generate.teacher.poses has unknown poses {unknown}; known poses: {', '.join(cfg.sim.poses)}.")
+            raise ConfigError(
+                f"generate.teacher.poses has unknown poses {unknown}; known poses: {', '.join(cfg.sim.poses)}."
+            )
         for gd in g.teacher.gimbals:
             check_range("generate.teacher.gimbals", float(gd), *GIMBAL_RANGE_DEG)
     specs = teacher_specs(g, g.teacher) if teacher else run_specs(g)
@@ -265,16 +323,12 @@ def run(cfg: DictConfig, out: Path) -> dict:
         workers = min(int(g.workers), max(1, len(todo)))
         if workers <= 1:
             for spec in todo:
-                stats.append(
-                    generate_run(spec, jobcfg, str(runs_dir), int(g.jpeg_quality))
-                )
+                stats.append(generate_run(spec, jobcfg, str(runs_dir), int(g.jpeg_quality)))
                 bar.advance(task)
         elif todo:
             with ProcessPoolExecutor(workers, mp_context=get_context("spawn")) as pool:
                 futs = {
-                    pool.submit(
-                        generate_run, s, jobcfg, str(runs_dir), int(g.jpeg_quality)
-                    ): s
+                    pool.submit(generate_run, s, jobcfg, str(runs_dir), int(g.jpeg_quality)): s
                     for s in todo
                 }
                 for fut in as_completed(futs):

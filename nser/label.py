@@ -42,9 +42,15 @@ def find_runs(sources: list[str]) -> list[Path]:
         if (p / "meta.json").is_file():
             runs.append(p)
         elif (p / "runs").is_dir():
-            runs.extend(sorted(d for d in (p / "runs").iterdir() if d.is_dir() and not d.name.startswith(".")))
+            runs.extend(
+                sorted(
+                    d for d in (p / "runs").iterdir() if d.is_dir() and not d.name.startswith(".")
+                )
+            )
         else:
-            raise DataError(f"label.source {p} is neither a run folder (with meta.json) nor a dataset root (with runs/); record or generate data there first.")
+            raise DataError(
+                f"label.source {p} is neither a run folder (with meta.json) nor a dataset root (with runs/); record or generate data there first."
+            )
     if not runs:
         raise DataError(f"label.source {sources} holds no runs.")
     return runs
@@ -52,7 +58,9 @@ def find_runs(sources: list[str]) -> list[Path]:
 
 def bounds_table(df: pd.DataFrame) -> dict[str, dict[str, int]]:
     """Min/max of each labelled command (paper Table 1: vx = roll, vy = pitch, wz = yaw)."""
-    return {ax: {"min": int(df[ax].min()), "max": int(df[ax].max())} for ax in AXES} if len(df) else {}
+    return (
+        {ax: {"min": int(df[ax].min()), "max": int(df[ax].max())} for ax in AXES} if len(df) else {}
+    )
 
 
 def bounds_markdown(b: dict, title: str = "Labelled") -> str:
@@ -91,13 +99,26 @@ def label_run(run: Path, c: dict, goals: _Goals) -> pd.DataFrame:
     meta = check_run(run)
     it = meta.get("intrinsics")
     if not it:
-        raise DataError(f"{run}/meta.json has no intrinsics; the run format needs them (width, height, f, cx, cy).")
-    intr = Intrinsics(int(it["width"]), int(it["height"]), float(it["f"]), float(it["cx"]), float(it["cy"]))
+        raise DataError(
+            f"{run}/meta.json has no intrinsics; the run format needs them (width, height, f, cx, cy)."
+        )
+    intr = Intrinsics(
+        int(it["width"]), int(it["height"]), float(it["f"]), float(it["cx"]), float(it["cy"])
+    )
     gimbal = float(meta.get("gimbal_deg", c["flight"]["gimbal_deg"]))
     perception = build_perception(c["perception"], intr)
     if c["perception"]["name"] == "oracle" and not (run / "parts").is_dir():
-        raise DataError(f"{run} has no parts/ (ground truth), so perception=oracle cannot label it; use perception=learned.")
-    ctrl = TeacherController(perception, intr, goals.get(intr, gimbal), c["controller"], float(meta.get("altitude", c["drone"]["altitude"])), gimbal)
+        raise DataError(
+            f"{run} has no parts/ (ground truth), so perception=oracle cannot label it; use perception=learned."
+        )
+    ctrl = TeacherController(
+        perception,
+        intr,
+        goals.get(intr, gimbal),
+        c["controller"],
+        float(meta.get("altitude", c["drone"]["altitude"])),
+        gimbal,
+    )
     ctrl.reset()
     table = read_table(run)
     ext = meta.get("image_format", "jpg")
@@ -107,13 +128,25 @@ def label_run(run: Path, c: dict, goals: _Goals) -> pd.DataFrame:
         part = None
         if c["perception"]["name"] == "oracle":
             part = cv2.imread(str(run / "parts" / f"{i:06d}.png"), cv2.IMREAD_UNCHANGED)
-        rgb = None if not perception.needs_rgb else cv2.cvtColor(cv2.imread(str(img)), cv2.COLOR_BGR2RGB)
+        rgb = (
+            None
+            if not perception.needs_rgb
+            else cv2.cvtColor(cv2.imread(str(img)), cv2.COLOR_BGR2RGB)
+        )
         d = ctrl(Observation(t=float(i), rgb=rgb, part=part))
         if not d.valid:
             continue
-        rows.append({"image": str(img.resolve()), "run": meta.get("name", run.name), "frame": int(i),
-                     "cmd_roll": int(d.pcmd[0]), "cmd_pitch": int(d.pcmd[1]), "cmd_yaw": int(d.pcmd[2]),
-                     "error_px": round(float(d.error_norm), 3)})
+        rows.append(
+            {
+                "image": str(img.resolve()),
+                "run": meta.get("name", run.name),
+                "frame": int(i),
+                "cmd_roll": int(d.pcmd[0]),
+                "cmd_pitch": int(d.pcmd[1]),
+                "cmd_yaw": int(d.pcmd[2]),
+                "error_px": round(float(d.error_norm), 3),
+            }
+        )
     return pd.DataFrame(rows, columns=["image", "run", "frame", *AXES, "error_px"])
 
 
@@ -121,7 +154,9 @@ def run(cfg: DictConfig, out: Path) -> dict:
     c = to_container(cfg)
     src = c["label"]["source"]
     if not src:
-        raise ConfigError("label.source is not set: give a dataset root or run folder(s) (label.source=DIR or label.source=[A,B]).")
+        raise ConfigError(
+            "label.source is not set: give a dataset root or run folder(s) (label.source=DIR or label.source=[A,B])."
+        )
     runs = find_runs([src] if isinstance(src, str) else list(src))
     goals = _Goals(c, c["perception"])
     per_run = out / "runs"
@@ -146,12 +181,24 @@ def run(cfg: DictConfig, out: Path) -> dict:
     frames = sum(int(check_run(r)["n_frames"]) for r in runs)
     b = bounds_table(labels)
     write_json(out / "bounds.json", {"bounds": b, "frames_labelled": len(labels)})
-    atomic_write_text(out / "bounds.md", "Command bounds of the labelled frames (paper Table 1 layout):\n\n" + bounds_markdown(b))
+    atomic_write_text(
+        out / "bounds.md",
+        "Command bounds of the labelled frames (paper Table 1 layout):\n\n" + bounds_markdown(b),
+    )
     if len(labels) == 0:
-        raise DataError(f"no frame of {len(runs)} runs had a target, so nothing was labelled; check the perception and the frames.")
-    return {"runs": len(runs), "runs_resumed": skipped, "frames": frames, "labelled": len(labels),
-            "skipped_no_target": frames - len(labels), "labels_csv": str(out / "labels.csv"), "bounds": b,
-            "mean_error_px": float(labels["error_px"].mean()) if len(labels) else math.nan}
+        raise DataError(
+            f"no frame of {len(runs)} runs had a target, so nothing was labelled; check the perception and the frames."
+        )
+    return {
+        "runs": len(runs),
+        "runs_resumed": skipped,
+        "frames": frames,
+        "labelled": len(labels),
+        "skipped_no_target": frames - len(labels),
+        "labels_csv": str(out / "labels.csv"),
+        "bounds": b,
+        "mean_error_px": float(labels["error_px"].mean()) if len(labels) else math.nan,
+    }
 
 
 def main() -> Any:
@@ -160,5 +207,3 @@ def main() -> Any:
 
 if __name__ == "__main__":
     main()
-
-

@@ -47,5 +47,3 @@ def main() -> Any:
 
 if __name__ == "__main__":
     main()
-
-

@@ -45,7 +45,12 @@ def test_split_rule_on_a_synthetic_mask():
 
 def test_batch_mode_writes_parts_in_the_twin_format(tmp_path):
     run = synthetic_run(tmp_path)
-    res = run_job("annotate", f"annotate.source={run}", "annotate.front_point=[150,45]", f"hydra.run.dir={tmp_path / 'o'}")
+    res = run_job(
+        "annotate",
+        f"annotate.source={run}",
+        "annotate.front_point=[150,45]",
+        f"hydra.run.dir={tmp_path / 'o'}",
+    )
     assert res.returncode == 0, res.stderr[-2000:]
     assert json.loads((tmp_path / "o" / "summary.json").read_text())["written"] == 3
     for i in range(3):
@@ -59,7 +64,12 @@ def test_batch_mode_writes_parts_in_the_twin_format(tmp_path):
 
 def test_missing_masks_is_a_clear_error(tmp_path):
     (tmp_path / "r" / "images").mkdir(parents=True)
-    res = run_job("annotate", f"annotate.source={tmp_path / 'r'}", "annotate.front_point=[1,1]", f"hydra.run.dir={tmp_path / 'o'}")
+    res = run_job(
+        "annotate",
+        f"annotate.source={tmp_path / 'r'}",
+        "annotate.front_point=[1,1]",
+        f"hydra.run.dir={tmp_path / 'o'}",
+    )
     assert res.returncode == 2 and "masks/" in res.stderr
 
 
@@ -76,8 +86,10 @@ def test_web_page_click_saves_a_part_map(tmp_path):
         png = urllib.request.urlopen(f"http://127.0.0.1:{port}/frame/0.png", timeout=10).read()
         assert png[:4] == b"\x89PNG"
         req = urllib.request.Request(
-            f"http://127.0.0.1:{port}/annotate", data=json.dumps({"i": 0, "x": 20, "y": 45}).encode(),
-            headers={"Content-Type": "application/json"}, method="POST",
+            f"http://127.0.0.1:{port}/annotate",
+            data=json.dumps({"i": 0, "x": 20, "y": 45}).encode(),
+            headers={"Content-Type": "application/json"},
+            method="POST",
         )
         reply = json.loads(urllib.request.urlopen(req, timeout=10).read())
         assert reply["next"] == 1

@@ -16,9 +16,15 @@ TINY = ["preset=quick", "camera.width=160", "camera.height=90", "generate.progre
 def teacher_runs(tmp_path_factory):
     out = tmp_path_factory.mktemp("teach") / "ds"
     res = run_job(
-        "generate", *TINY, "controller=teacher", "generate.teacher.runs_per_pose=1",
-        "generate.teacher.val_runs_per_pose=0", "generate.teacher.poses=[left,down_right]",
-        "generate.teacher.gimbals=[45]", "generate.teacher.qualities=[low]", f"hydra.run.dir={out}",
+        "generate",
+        *TINY,
+        "controller=teacher",
+        "generate.teacher.runs_per_pose=1",
+        "generate.teacher.val_runs_per_pose=0",
+        "generate.teacher.poses=[left,down_right]",
+        "generate.teacher.gimbals=[45]",
+        "generate.teacher.qualities=[low]",
+        f"hydra.run.dir={out}",
     )
     assert res.returncode == 0, res.stderr[-3000:]
     return out
@@ -39,30 +45,67 @@ def test_teacher_flights_record_frames_and_commands(teacher_runs):
 
 def test_label_reproduces_the_recorded_teacher_commands(teacher_runs, tmp_path):
     out = tmp_path / "lab"
-    res = run_job("label", f"label.source={teacher_runs}", "camera.width=160", "camera.height=90",
-                  "label.progress=false", f"hydra.run.dir={out}")
+    res = run_job(
+        "label",
+        f"label.source={teacher_runs}",
+        "camera.width=160",
+        "camera.height=90",
+        "label.progress=false",
+        f"hydra.run.dir={out}",
+    )
     assert res.returncode == 0, res.stderr[-3000:]
     labels = pd.read_csv(out / "labels.csv")
-    assert {"image", "run", "frame", "cmd_roll", "cmd_pitch", "cmd_yaw", "error_px"} <= set(labels.columns)
+    assert {"image", "run", "frame", "cmd_roll", "cmd_pitch", "cmd_yaw", "error_px"} <= set(
+        labels.columns
+    )
     for run, lab in labels.groupby("run"):
-        rec = pd.read_csv(teacher_runs / "runs" / run / "frames.csv").set_index("frame").loc[lab["frame"]]
-        assert (lab[["cmd_roll", "cmd_pitch", "cmd_yaw"]].to_numpy() == rec[["cmd_roll", "cmd_pitch", "cmd_yaw"]].to_numpy()).all()
+        rec = (
+            pd.read_csv(teacher_runs / "runs" / run / "frames.csv")
+            .set_index("frame")
+            .loc[lab["frame"]]
+        )
+        assert (
+            lab[["cmd_roll", "cmd_pitch", "cmd_yaw"]].to_numpy()
+            == rec[["cmd_roll", "cmd_pitch", "cmd_yaw"]].to_numpy()
+        ).all()
     b = json.loads((out / "bounds.json").read_text())["bounds"]
-    assert b["cmd_yaw"]["min"] == labels["cmd_yaw"].min() and b["cmd_roll"]["max"] == labels["cmd_roll"].max()
+    assert (
+        b["cmd_yaw"]["min"] == labels["cmd_yaw"].min()
+        and b["cmd_roll"]["max"] == labels["cmd_roll"].max()
+    )
     assert "vx min" in (out / "bounds.md").read_text()
     # resumes: a second run reads the per-run tables back
-    res = run_job("label", f"label.source={teacher_runs}", "camera.width=160", "camera.height=90",
-                  "label.progress=false", f"hydra.run.dir={out}")
+    res = run_job(
+        "label",
+        f"label.source={teacher_runs}",
+        "camera.width=160",
+        "camera.height=90",
+        "label.progress=false",
+        f"hydra.run.dir={out}",
+    )
     assert json.loads((out / "summary.json").read_text())["runs_resumed"] == 2
 
 
 def test_label_skips_frames_without_a_target(tmp_path):
     out = tmp_path / "ds"
-    res = run_job("generate", *TINY, "generate.train_runs=1", "generate.val_runs=0", "generate.frames_per_run=12",
-                  "generate.gimbals=[30]", f"hydra.run.dir={out}")
+    res = run_job(
+        "generate",
+        *TINY,
+        "generate.train_runs=1",
+        "generate.val_runs=0",
+        "generate.frames_per_run=12",
+        "generate.gimbals=[30]",
+        f"hydra.run.dir={out}",
+    )
     assert res.returncode == 0, res.stderr[-2000:]
-    res = run_job("label", f"label.source={out}", "camera.width=160", "camera.height=90", "label.progress=false",
-                  f"hydra.run.dir={tmp_path / 'lab'}")
+    res = run_job(
+        "label",
+        f"label.source={out}",
+        "camera.width=160",
+        "camera.height=90",
+        "label.progress=false",
+        f"hydra.run.dir={tmp_path / 'lab'}",
+    )
     if res.returncode == 0:
         s = json.loads((tmp_path / "lab" / "summary.json").read_text())
         assert s["labelled"] + s["skipped_no_target"] == s["frames"] == 12
@@ -75,3 +118,98 @@ def test_label_skips_frames_without_a_target(tmp_path):
 def test_label_needs_a_source(tmp_path):
     res = run_job("label", f"hydra.run.dir={tmp_path}")
     assert res.returncode == 2 and "label.source" in res.stderr
+
+
+@pytest.fixture(scope="module")
+def labels(teacher_runs, tmp_path_factory):
+    out = tmp_path_factory.mktemp("lab") / "labels"
+    res = run_job(
+        "label",
+        f"label.source={teacher_runs}",
+        "camera.width=160",
+        "camera.height=90",
+        "label.progress=false",
+        f"hydra.run.dir={out}",
+    )
+    assert res.returncode == 0, res.stderr[-3000:]
+    return out / "labels.csv"
+
+
+STUDENT = [
+    "trainer.progress_bar=false",
+    "data.image_size=64",
+    "data.copies=1",
+    "data.batch_size=8",
+    "data.num_workers=0",
+    "data.val_fraction=0.5",
+    "model.arch=student_fast",
+]
+
+
+def test_student_pretrain_finetune_and_fly(labels, tmp_path):
+    pre = tmp_path / "pre"
+    res = run_job(
+        "train",
+        "experiment=student_pretrain_sim",
+        f"data.labels=[{labels}]",
+        "trainer.max_epochs=2",
+        *STUDENT,
+        f"hydra.run.dir={pre}",
+    )
+    assert res.returncode == 0, res.stderr[-3000:]
+    s = json.loads((pre / "summary.json").read_text())
+    ckpt = s["best_checkpoint"]
+    assert ckpt and s["epochs"] >= 1 and "val/mae_pcmd" in s["metrics"]
+    assert s["data"]["train_runs"] and s["data"]["val_runs"]  # split by run
+    assert not set(s["data"]["train_run_ids"]) & set(s["data"]["val_run_ids"])
+    # fine-tuning starts from the pretrained checkpoint
+    ft = tmp_path / "ft"
+    res = run_job(
+        "train",
+        "experiment=student_finetune_real",
+        f"data.labels=[{labels}]",
+        f"init_checkpoint={ckpt}",
+        "trainer.max_epochs=1",
+        *STUDENT,
+        f"hydra.run.dir={ft}",
+    )
+    assert res.returncode == 0, res.stderr[-3000:]
+    assert json.loads((ft / "summary.json").read_text())["init_checkpoint"] == ckpt
+    # the student flies in the twin under its own termination rule, never sending garbage
+    fl = tmp_path / "fly"
+    res = run_job(
+        "fly",
+        "controller=student",
+        f"ckpt={ckpt}",
+        "fly.pose=down_left",
+        "camera.width=160",
+        "camera.height=90",
+        "flight.termination.timeout_s=3",
+        f"hydra.run.dir={fl}",
+    )
+    assert res.returncode == 0, res.stderr[-3000:]
+    f = json.loads((fl / "summary.json").read_text())
+    assert f["controller"] == "student" and f["status"] in ("student", "timeout", "lost")
+    df = pd.read_csv(fl / "flight.csv")
+    assert df[["cmd_roll", "cmd_pitch", "cmd_yaw"]].abs().max().max() <= 100
+    assert df["error_px"].notna().any()  # the oracle monitor measured the image error
+
+
+def test_finetune_without_real_data_explains_how_to_get_it(tmp_path):
+    res = run_job(
+        "train",
+        "experiment=student_finetune_real",
+        "init_checkpoint=x.ckpt",
+        f"hydra.run.dir={tmp_path}",
+    )
+    assert res.returncode == 2
+    assert (
+        "backend=olympe" in res.stderr
+        and "twin_shifted" in res.stderr
+        and "Traceback" not in res.stderr
+    )
+
+
+def test_student_controller_needs_a_checkpoint(tmp_path):
+    res = run_job("fly", "controller=student", f"hydra.run.dir={tmp_path}")
+    assert res.returncode == 2 and "ckpt=PATH" in res.stderr

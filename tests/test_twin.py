@@ -159,7 +159,9 @@ def test_shifted_twin_keeps_ground_truth_aligned(sim_cfg, camera_cfg):
     from nser.sim.twin import Twin
 
     with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
-        shifted = OmegaConf.to_container(compose(config_name="fly", overrides=["sim=twin_shifted"]).sim, resolve=True)
+        shifted = OmegaConf.to_container(
+            compose(config_name="fly", overrides=["sim=twin_shifted"]).sim, resolve=True
+        )
     cam = dict(camera_cfg, width=320, height=180)
     with Twin(shifted, cam) as ts, Twin(sim_cfg, cam) as tw:
         g = Pose2D.from_cfg(sim_cfg["goal"])

@@ -15,6 +15,8 @@ yolo:
   close_mosaic: 5
   amp: true              # used on CUDA only
   patience: 50
+  lr0: 0.01
+  warmup_epochs: 1.0
   resume: true
   eval:
     max_frames: 300      # held-out (val) frames for the car-mask IoU

@@ -131,7 +131,13 @@ def write_dataset_yaml(root: Path, train: Sequence[Path], val: Sequence[Path]) -
 class RunWriter:
     """Writes the frames of one run (into a temporary folder that the caller renames)."""
 
-    def __init__(self, root: Path, image_format: str = "jpg", jpeg_quality: int = 95, ground_truth: bool = True) -> None:
+    def __init__(
+        self,
+        root: Path,
+        image_format: str = "jpg",
+        jpeg_quality: int = 95,
+        ground_truth: bool = True,
+    ) -> None:
         self.root = Path(root)
         self.fmt, self.q, self.gt = image_format, int(jpeg_quality), ground_truth
         for sub in SUBDIRS if ground_truth else ("images",):
@@ -143,14 +149,22 @@ class RunWriter:
         i = len(self.rows)
         name = frame_name(i)
         opts = [cv2.IMWRITE_JPEG_QUALITY, self.q] if self.fmt == "jpg" else []
-        cv2.imwrite(str(self.root / "images" / f"{name}.{self.fmt}"), cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR), opts)
+        cv2.imwrite(
+            str(self.root / "images" / f"{name}.{self.fmt}"),
+            cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR),
+            opts,
+        )
         extra = {}
         if self.gt and part is not None:
             mask = part > 0
             cv2.imwrite(str(self.root / "masks" / f"{name}.png"), mask.astype(np.uint8) * 255)
             cv2.imwrite(str(self.root / "parts" / f"{name}.png"), part.astype(np.uint8))
             (self.root / "labels" / f"{name}.txt").write_text(yolo_label(mask))
-            extra = {"car_pixels": int(mask.sum()), "front_pixels": int((part == 1).sum()), "back_pixels": int((part == 2).sum())}
+            extra = {
+                "car_pixels": int(mask.sum()),
+                "front_pixels": int((part == 1).sum()),
+                "back_pixels": int((part == 2).sum()),
+            }
         self.rows.append({"frame": i, **row, **extra})
         return i
 
@@ -159,7 +173,14 @@ class RunWriter:
         from nser.core.io import write_json
 
         write_table(pd.DataFrame(self.rows), self.root, table_format)
-        write_json(self.root / "meta.json", {
-            "format_version": RUN_FORMAT_VERSION, "complete": True, "n_frames": len(self.rows),
-            "image_format": self.fmt, "ground_truth": self.gt, **meta,
-        })
+        write_json(
+            self.root / "meta.json",
+            {
+                "format_version": RUN_FORMAT_VERSION,
+                "complete": True,
+                "n_frames": len(self.rows),
+                "image_format": self.fmt,
+                "ground_truth": self.gt,
+                **meta,
+            },
+        )

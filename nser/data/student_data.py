@@ -384,6 +384,8 @@ class StudentDataModule(L.LightningDataModule):
             "val_frames": len(val),
             "train_runs": int(train["run"].nunique()),
             "val_runs": int(val["run"].nunique()),
+            "train_run_ids": sorted(map(str, train["run"].unique())),
+            "val_run_ids": sorted(map(str, val["run"].unique())),
             "copies": self.hparams.copies,
             "train_items_per_epoch": len(train) * (self.hparams.copies + 1),
             "bounds": self.bounds.to_dict(),

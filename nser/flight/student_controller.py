@@ -32,13 +32,21 @@ class StudentController:
 
         ckpt = cfg.get("checkpoint")
         if not ckpt:
-            raise DataError("controller=student needs a checkpoint: pass ckpt=PATH (the best_checkpoint of `python -m nser.train experiment=student_pretrain_sim`, in its summary.json).")
+            raise DataError(
+                "controller=student needs a checkpoint: pass ckpt=PATH (the best_checkpoint of `python -m nser.train experiment=student_pretrain_sim`, in its summary.json)."
+            )
         if not Path(str(ckpt)).is_file():
-            raise DataError(f"student checkpoint {ckpt} does not exist; train one with `python -m nser.train experiment=student_pretrain_sim`.")
+            raise DataError(
+                f"student checkpoint {ckpt} does not exist; train one with `python -m nser.train experiment=student_pretrain_sim`."
+            )
         try:
-            module = StudentModule.load_from_checkpoint(str(ckpt), map_location=str(cfg.get("device", "cpu")), weights_only=False)
+            module = StudentModule.load_from_checkpoint(
+                str(ckpt), map_location=str(cfg.get("device", "cpu")), weights_only=False
+            )
         except Exception as exc:  # noqa: BLE001 - any unreadable file gets the same clear message
-            raise DataError(f"{ckpt} is not a student checkpoint of this project ({type(exc).__name__}: {exc}); it comes from `python -m nser.train experiment=student_pretrain_sim`.") from exc
+            raise DataError(
+                f"{ckpt} is not a student checkpoint of this project ({type(exc).__name__}: {exc}); it comes from `python -m nser.train experiment=student_pretrain_sim`."
+            ) from exc
         return cls(module)
 
     def reset(self) -> None:

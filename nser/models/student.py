@@ -107,32 +107,38 @@ class SeparableBlock(nn.Module):
 
 
 class StudentFast(nn.Module):
-    """A cheaper student with StudentNet's interface: 494,531 parameters, ≈ 0.22 GFLOPs at 224²
-    (≈ 38× fewer FLOPs than StudentNet).
+    """A cheaper student with StudentNet's interface: 454,219 parameters, ≈ 0.42 GFLOPs at 224²
+    (20× fewer FLOPs than StudentNet; ≈ 6× faster on one CPU core).
 
-    Coordinate channels + a stride-2 3×3 stem (5→32, 112²), then depthwise-separable blocks with
-    5×5 depthwise kernels (receptive field grows fast at little cost): 64 ch at 56², 128 at 28²,
-    256 at 14² (3 blocks), 512 at 7²; the paper's regression head. The full-resolution input is
-    kept (no resize), so the first layer still sees the car's fine details (front bar, wheels)
-    that tell front from back.
+    Coordinate channels; a stride-2 3×3 stem (5→24) and a full 3×3 conv (24→32) at 112², so
+    fine details (the car's front bar and wheels, which tell front from back) are still seen at
+    half resolution; then depthwise-separable blocks with 5×5 depthwise kernels (the receptive
+    field grows fast at little cost): 3 blocks of 64 ch at 56², 3 of 128 at 28², 2 of 256 at
+    14², 1 of 512 at 7²; the paper's regression head.
+
+    On held-out synthetic frames of an oriented box with a front marker (300 frames, 112²
+    input, 20 epochs) it matched StudentNet on yaw (orientation) and beat it clearly on roll
+    (horizontal position), which StudentNet's translation-invariant pooling loses; a variant
+    without the full-resolution conv at 112² had ~2× the yaw error.
     """
 
-    def __init__(self, widths: tuple[int, ...] = (32, 64, 128, 256, 512), k: int = 5) -> None:
+    STAGES: tuple[tuple[int, int], ...] = ((64, 3), (128, 3), (256, 2), (512, 1))
+
+    def __init__(self, k: int = 5) -> None:
         super().__init__()
-        c0, c1, c2, c3, c4 = widths
         self.coords = CoordChannels()
-        self.stem = nn.Sequential(*_conv_bn_gelu(5, c0, 3, stride=2, padding=1, bias=False))
-        self.features = nn.Sequential(
-            SeparableBlock(c0, c1, 2, k),
-            SeparableBlock(c1, c1, 1, k),
-            SeparableBlock(c1, c2, 2, k),
-            SeparableBlock(c2, c2, 1, k),
-            SeparableBlock(c2, c3, 2, k),
-            SeparableBlock(c3, c3, 1, k),
-            SeparableBlock(c3, c3, 1, k),
-            SeparableBlock(c3, c4, 2, k),
+        self.stem = nn.Sequential(
+            *_conv_bn_gelu(5, 24, 3, stride=2, padding=1, bias=False),
+            *_conv_bn_gelu(24, 32, 3, padding=1, bias=False),
         )
-        self.head = _regression_head(c4)
+        blocks: list[nn.Module] = []
+        c_in = 32
+        for c_out, n in self.STAGES:
+            blocks.append(SeparableBlock(c_in, c_out, stride=2, k=k))
+            blocks += [SeparableBlock(c_out, c_out, stride=1, k=k) for _ in range(n - 1)]
+            c_in = c_out
+        self.features = nn.Sequential(*blocks)
+        self.head = _regression_head(c_in)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return self.head(self.features(self.stem(self.coords(x))))

@@ -25,14 +25,18 @@ def _checkpoint(value: Any, key: str, experiment: str) -> str:
             f"perception.{key}=PATH."
         )
     if not Path(str(value)).is_file():
-        raise DataError(f"perception.{key}={value} does not exist; produce it with `python -m nser.train experiment={experiment}`.")
+        raise DataError(
+            f"perception.{key}={value} does not exist; produce it with `python -m nser.train experiment={experiment}`."
+        )
     return str(value)
 
 
 class LearnedPerception:
     needs_rgb = True
 
-    def __init__(self, segmenter, splitter, width: int, min_car_pixels: float = MIN_CAR_PIXELS) -> None:
+    def __init__(
+        self, segmenter, splitter, width: int, min_car_pixels: float = MIN_CAR_PIXELS
+    ) -> None:
         self.segmenter, self.splitter = segmenter, splitter
         self.min_pixels = max(4, int(round(min_car_pixels * pixel_scale(width) ** 2)))
         self._prev: np.ndarray | None = None
@@ -45,7 +49,9 @@ class LearnedPerception:
         yolo = _checkpoint(cfg.get("yolo_weights"), "yolo_weights", "yolo_sim")
         split = _checkpoint(cfg.get("splitter_checkpoint"), "splitter_checkpoint", "splitter_sim")
         device = str(cfg.get("device", "cpu"))
-        seg = YoloSegmenter(yolo, imgsz=int(cfg.get("imgsz", 320)), conf=float(cfg.get("conf", 0.75)), device=device)
+        seg = YoloSegmenter(
+            yolo, imgsz=int(cfg.get("imgsz", 320)), conf=float(cfg.get("conf", 0.75)), device=device
+        )
         sp = SplitterPredictor(split, device=device, mode=cfg.get("splitter_mode"))
         return cls(seg, sp, intr.width, float(cfg.get("min_car_pixels", MIN_CAR_PIXELS)))
 

@@ -52,17 +52,36 @@ def _no_amp_download(device: str) -> None:
 def train_yolo(dataset_yaml: Path, out_dir: Path, y: Mapping[str, Any]) -> dict[str, Any]:
     """Train YOLO11n-seg on an ultralytics dataset yaml; returns metrics and the weights path."""
     if not Path(dataset_yaml).is_file():
-        raise DataError(f"dataset yaml {dataset_yaml} does not exist; produce it with `python -m nser.generate` (it writes <run dir>/dataset.yaml).")
+        raise DataError(
+            f"dataset yaml {dataset_yaml} does not exist; produce it with `python -m nser.generate` (it writes <run dir>/dataset.yaml)."
+        )
     model = _yolo(y.get("weights"))
     device = str(y.get("device", "cpu"))
     _no_amp_download(device)
     args = dict(
-        data=str(dataset_yaml), imgsz=int(y["imgsz"]), epochs=int(y["epochs"]), batch=int(y["batch"]),
-        device=device, workers=int(y.get("workers", 2)), project=str(out_dir), name="yolo", exist_ok=True,
-        plots=bool(y.get("plots", False)), single_cls=True, seed=int(y.get("seed", 0)), deterministic=False,
-        pretrained=False, verbose=False, patience=int(y.get("patience", 50)), mosaic=float(y.get("mosaic", 1.0)),
-        close_mosaic=int(y.get("close_mosaic", 2)), amp=bool(y.get("amp", True)), cache=y.get("cache", False),
-        val=True, lr0=float(y.get("lr0", 0.01)), warmup_epochs=float(y.get("warmup_epochs", 1.0)),
+        data=str(dataset_yaml),
+        imgsz=int(y["imgsz"]),
+        epochs=int(y["epochs"]),
+        batch=int(y["batch"]),
+        device=device,
+        workers=int(y.get("workers", 2)),
+        project=str(out_dir),
+        name="yolo",
+        exist_ok=True,
+        plots=bool(y.get("plots", False)),
+        single_cls=True,
+        seed=int(y.get("seed", 0)),
+        deterministic=False,
+        pretrained=False,
+        verbose=False,
+        patience=int(y.get("patience", 50)),
+        mosaic=float(y.get("mosaic", 1.0)),
+        close_mosaic=int(y.get("close_mosaic", 2)),
+        amp=bool(y.get("amp", True)),
+        cache=y.get("cache", False),
+        val=True,
+        lr0=float(y.get("lr0", 0.01)),
+        warmup_epochs=float(y.get("warmup_epochs", 1.0)),
     )
     resume = Path(out_dir) / "yolo" / "weights" / "last.pt"
     if bool(y.get("resume", True)) and resume.is_file():
@@ -76,7 +95,11 @@ def train_yolo(dataset_yaml: Path, out_dir: Path, y: Mapping[str, Any]) -> dict[
         model.train(**args)
     best = Path(out_dir) / "yolo" / "weights" / "best.pt"
     trainer = getattr(model, "trainer", None)
-    metrics = {k.replace("metrics/", ""): float(v) for k, v in (getattr(trainer, "metrics", None) or {}).items() if "metrics/" in k}
+    metrics = {
+        k.replace("metrics/", ""): float(v)
+        for k, v in (getattr(trainer, "metrics", None) or {}).items()
+        if "metrics/" in k
+    }
     return {"weights": str(best if best.is_file() else resume), "yolo_metrics": metrics}
 
 
@@ -90,23 +113,41 @@ class Segmentation:
 class YoloSegmenter:
     """Car segmentation of RGB frames: best instance above the confidence gate, or None."""
 
-    def __init__(self, weights: str, imgsz: int = 640, conf: float = CONF_GATE, device: str = "cpu") -> None:
+    def __init__(
+        self, weights: str, imgsz: int = 640, conf: float = CONF_GATE, device: str = "cpu"
+    ) -> None:
         self.model = _yolo(weights)
         self.imgsz, self.conf, self.device = int(imgsz), float(conf), device
         names = getattr(self.model, "names", None) or {}
         if self.model.task != "segment":
-            raise DataError(f"YOLO weights {weights} are a {self.model.task} model, not a segmentation model; train one with `python -m nser.train experiment=yolo_sim`.")
+            raise DataError(
+                f"YOLO weights {weights} are a {self.model.task} model, not a segmentation model; train one with `python -m nser.train experiment=yolo_sim`."
+            )
         self.names = names
 
     def __call__(self, rgb: np.ndarray) -> Segmentation | None:
         bgr = cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR)  # ultralytics treats arrays as BGR
-        r = self.model.predict(bgr, imgsz=self.imgsz, conf=self.conf, retina_masks=True, verbose=False, device=self.device)[0]
+        r = self.model.predict(
+            bgr,
+            imgsz=self.imgsz,
+            conf=self.conf,
+            retina_masks=True,
+            verbose=False,
+            device=self.device,
+        )[0]
         if r.masks is None or r.boxes is None or len(r.boxes) == 0:
             return None
         i = int(r.boxes.conf.argmax())
         m = r.masks.data[i].cpu().numpy() > 0.5
         if m.shape != rgb.shape[:2]:  # retina masks are at the input size; guard anyway
-            m = cv2.resize(m.astype(np.uint8), (rgb.shape[1], rgb.shape[0]), interpolation=cv2.INTER_NEAREST) > 0
+            m = (
+                cv2.resize(
+                    m.astype(np.uint8),
+                    (rgb.shape[1], rgb.shape[0]),
+                    interpolation=cv2.INTER_NEAREST,
+                )
+                > 0
+            )
         poly = r.masks.xy[i] if r.masks.xy else np.zeros((0, 2))
         return Segmentation(m, float(r.boxes.conf[i]), np.asarray(poly))
 

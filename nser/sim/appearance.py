@@ -25,7 +25,9 @@ def _distortion_maps(w: int, h: int, k1: float) -> tuple[np.ndarray, np.ndarray]
     return (x * f * s + cx).astype(np.float32), (y * f * s + cy).astype(np.float32)
 
 
-def apply(rgb: np.ndarray, part: np.ndarray, cfg: Mapping[str, Any] | None, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+def apply(
+    rgb: np.ndarray, part: np.ndarray, cfg: Mapping[str, Any] | None, rng: np.random.Generator
+) -> tuple[np.ndarray, np.ndarray]:
     """Apply the configured effects to a frame and (geometry only) to its part map."""
     if not cfg:
         return rgb, part
@@ -34,7 +36,9 @@ def apply(rgb: np.ndarray, part: np.ndarray, cfg: Mapping[str, Any] | None, rng:
     if k1:
         mx, my = _distortion_maps(img.shape[1], img.shape[0], k1)
         img = cv2.remap(img, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT)
-        part = cv2.remap(part, mx, my, cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+        part = cv2.remap(
+            part, mx, my, cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT, borderValue=0
+        )
     cast = cfg.get("color_cast")
     if cast:
         img *= np.asarray(cast, np.float32)[None, None]

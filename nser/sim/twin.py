@@ -177,7 +177,9 @@ class Twin:
         ss = int(self.q.get("supersample", 1)) if rgb else 1
         intr = self.intr.scaled(ss) if ss > 1 else self.intr
         light = dict(self.q["lighting"])
-        obj_rgb, obj_depth, seg = self.scene.render(intr, cam_pos, R, self.near, self.far, light, self._renderer)
+        obj_rgb, obj_depth, seg = self.scene.render(
+            intr, cam_pos, R, self.near, self.far, light, self._renderer
+        )
         part = self._part_map(seg, obj_depth, intr, cam_pos, R)
         depth = np.where(seg >= 0, obj_depth, np.float32(np.inf))
         image = None

@@ -18,7 +18,9 @@ log = logging.getLogger(__name__)
 def dataset_yaml(root: str | Path) -> Path:
     p = Path(root) / "dataset.yaml"
     if not p.is_file():
-        raise DataError(f"{p} does not exist: generate the twin data first, e.g. `python -m nser.generate` (writes data/twin/default) or `python -m nser.generate preset=quick` (data/twin/quick), and point data.root at it.")
+        raise DataError(
+            f"{p} does not exist: generate the twin data first, e.g. `python -m nser.generate` (writes data/twin/default) or `python -m nser.generate preset=quick` (data/twin/quick), and point data.root at it."
+        )
     return p
 
 
@@ -41,7 +43,9 @@ def held_out_frames(runs: list[Path], max_frames: int, min_pixels: int = 60):
         yield cv2.cvtColor(cv2.imread(str(img)), cv2.COLOR_BGR2RGB), p
 
 
-def evaluate_segmenter(weights: str, root: str | Path, imgsz: int, conf: float, max_frames: int) -> dict[str, Any]:
+def evaluate_segmenter(
+    weights: str, root: str | Path, imgsz: int, conf: float, max_frames: int
+) -> dict[str, Any]:
     """Car-mask IoU of the YOLO wrapper on held-out twin frames (a miss counts as IoU 0)."""
     from nser.perception.yolo import YoloSegmenter, mask_iou
 
@@ -52,9 +56,15 @@ def evaluate_segmenter(weights: str, root: str | Path, imgsz: int, conf: float, 
         hits += r is not None
         ious.append(mask_iou(r.mask, part > 0) if r is not None else 0.0)
     if not ious:
-        raise DataError(f"no held-out frame with a visible car under {root}; generate val runs (generate.val_runs > 0).")
-    return {"mask_iou": float(np.mean(ious)), "mask_iou_detected": float(np.mean([i for i in ious if i > 0])) if hits else 0.0,
-            "detection_rate": hits / len(ious), "frames": len(ious)}
+        raise DataError(
+            f"no held-out frame with a visible car under {root}; generate val runs (generate.val_runs > 0)."
+        )
+    return {
+        "mask_iou": float(np.mean(ious)),
+        "mask_iou_detected": float(np.mean([i for i in ious if i > 0])) if hits else 0.0,
+        "detection_rate": hits / len(ious),
+        "frames": len(ious),
+    }
 
 
 def train_yolo_task(c: dict, out: Path) -> dict[str, Any]:
@@ -62,12 +72,24 @@ def train_yolo_task(c: dict, out: Path) -> dict[str, Any]:
 
     y = c["yolo"]
     res = train_yolo(dataset_yaml(c["data"]["root"]), out, y)
-    ev = evaluate_segmenter(res["weights"], c["data"]["root"], int(y["imgsz"]), float(y["eval"]["conf"]), int(y["eval"]["max_frames"]))
-    log.info("YOLO held-out car-mask IoU %.3f (detection rate %.2f)", ev["mask_iou"], ev["detection_rate"])
+    ev = evaluate_segmenter(
+        res["weights"],
+        c["data"]["root"],
+        int(y["imgsz"]),
+        float(y["eval"]["conf"]),
+        int(y["eval"]["max_frames"]),
+    )
+    log.info(
+        "YOLO held-out car-mask IoU %.3f (detection rate %.2f)",
+        ev["mask_iou"],
+        ev["detection_rate"],
+    )
     return {**res, "held_out": ev, "objective": ev["mask_iou"]}
 
 
-def evaluate_splitter(checkpoint: str, root: str | Path, max_frames: int, mode: str | None = None) -> dict[str, Any]:
+def evaluate_splitter(
+    checkpoint: str, root: str | Path, max_frames: int, mode: str | None = None
+) -> dict[str, Any]:
     """Per-part IoU of the splitter on held-out twin frames, given the ground-truth car mask."""
     from nser.geometry.obb import PART_BACK, PART_FRONT
     from nser.perception.splitter import SplitterPredictor
@@ -80,9 +102,16 @@ def evaluate_splitter(checkpoint: str, root: str | Path, max_frames: int, mode: 
         front.append(mask_iou(pred == PART_FRONT, part == PART_FRONT))
         back.append(mask_iou(pred == PART_BACK, part == PART_BACK))
     if not front:
-        raise DataError(f"no held-out frame with a visible car under {root}; generate val runs (generate.val_runs > 0).")
-    return {"mode": sp.mode, "iou_front": float(np.mean(front)), "iou_back": float(np.mean(back)),
-            "iou_parts": float((np.mean(front) + np.mean(back)) / 2), "frames": len(front)}
+        raise DataError(
+            f"no held-out frame with a visible car under {root}; generate val runs (generate.val_runs > 0)."
+        )
+    return {
+        "mode": sp.mode,
+        "iou_front": float(np.mean(front)),
+        "iou_back": float(np.mean(back)),
+        "iou_parts": float((np.mean(front) + np.mean(back)) / 2),
+        "frames": len(front),
+    }
 
 
 def train_splitter_task(c: dict, out: Path) -> dict[str, Any]:
@@ -96,9 +125,15 @@ def train_splitter_task(c: dict, out: Path) -> dict[str, Any]:
     d, m = c["data"], c["model"]
     dataset_yaml(d["root"])  # a clear error when the data is missing
     dm = SplitterDataModule(
-        train_sources=[d["root"], *d.get("extra_train", [])], val_sources=None,
-        input_mode=m["input_mode"], roi_size=m["roi_size"], roi_margin=m["roi_margin"], full_size=m["full_size"],
-        batch_size=d["batch_size"], num_workers=d["num_workers"], augment=d["augment"],
+        train_sources=[d["root"], *d.get("extra_train", [])],
+        val_sources=None,
+        input_mode=m["input_mode"],
+        roi_size=m["roi_size"],
+        roi_margin=m["roi_margin"],
+        full_size=m["full_size"],
+        batch_size=d["batch_size"],
+        num_workers=d["num_workers"],
+        augment=d["augment"],
     )
     module = SplitterModule(**m)
     res = fit(module, dm, c, out, monitor=str(c.get("monitor", "val/iou_parts")), mode="max")
@@ -123,9 +158,13 @@ REAL_DATA_HINT = (
 def _check_labels(paths: list[str], real: bool) -> None:
     for p in paths:
         if not Path(p).is_file():
-            hint = REAL_DATA_HINT if real else (
-                "Create it with `python -m nser.generate controller=teacher` (teacher flights) and "
-                "`python -m nser.label` (teacher labels), or pass data.labels=[PATH]."
+            hint = (
+                REAL_DATA_HINT
+                if real
+                else (
+                    "Create it with `python -m nser.generate controller=teacher` (teacher flights) and "
+                    "`python -m nser.label` (teacher labels), or pass data.labels=[PATH]."
+                )
             )
             raise DataError(f"the label table {p} does not exist. {hint}")
 
@@ -141,24 +180,52 @@ def train_student_task(c: dict, out: Path) -> dict[str, Any]:
     L.seed_everything(int(c.get("seed", 0)), workers=True)
     d, m = c["data"], c["model"]
     _check_labels(list(d["labels"]), bool(c.get("real_data_hint", False)))
-    dm = StudentDataModule(
-        label_tables=list(d["labels"]), bounds=d["bounds"], val_fraction=float(d["val_fraction"]),
-        batch_size=int(d["batch_size"]), num_workers=int(d["num_workers"]), copies=int(d["copies"]),
-        seed=int(c.get("seed", 0)), image_size=int(d["image_size"]), val_label_tables=d.get("val_labels"),
+    kw = dict(
+        label_tables=list(d["labels"]),
+        val_fraction=float(d["val_fraction"]),
+        batch_size=int(d["batch_size"]),
+        num_workers=int(d["num_workers"]),
+        copies=int(d["copies"]),
+        seed=int(c.get("seed", 0)),
+        image_size=int(d["image_size"]),
+        val_label_tables=d.get("val_labels"),
     )
-    module = StudentModule(arch=m["arch"], lr=float(m["lr"]), bounds=dm.bounds.to_dict(),
-                           weight_decay=float(m["weight_decay"]), image_size=int(d["image_size"]))
+    # resolve the bounds once (a preset, or computed from the tables) so the module and the data
+    # module record the same numbers
+    bounds = StudentDataModule(bounds=d["bounds"], **kw).bounds.to_dict()
+    dm = StudentDataModule(bounds=bounds, **kw)
+    module = StudentModule(
+        arch=m["arch"],
+        lr=float(m["lr"]),
+        bounds=dm.bounds.to_dict(),
+        weight_decay=float(m["weight_decay"]),
+        image_size=int(d["image_size"]),
+    )
     init = c.get("init_checkpoint")
     if init:
         if not Path(str(init)).is_file():
-            raise DataError(f"init_checkpoint={init} does not exist; it is the best checkpoint of `python -m nser.train experiment=student_pretrain_sim` (see its summary.json).")
+            raise DataError(
+                f"init_checkpoint={init} does not exist; it is the best checkpoint of `python -m nser.train experiment=student_pretrain_sim` (see its summary.json)."
+            )
         state = torch.load(str(init), map_location="cpu", weights_only=False)
         try:
             arch = state["hyper_parameters"]["arch"]
             if arch != m["arch"]:
-                raise DataError(f"init_checkpoint {init} holds a {arch} student but model.arch={m['arch']}; set model.arch={arch}.")
+                raise DataError(
+                    f"init_checkpoint {init} holds a {arch} student but model.arch={m['arch']}; set model.arch={arch}."
+                )
             module.load_state_dict(state["state_dict"])
         except (KeyError, RuntimeError) as exc:
-            raise DataError(f"init_checkpoint {init} is not a student checkpoint of this project ({exc}).") from exc
-    res = fit(module, dm, c, out, monitor=str(c.get("monitor", "val/loss")), mode="min", early_stopping=c.get("early_stopping"))
+            raise DataError(
+                f"init_checkpoint {init} is not a student checkpoint of this project ({exc})."
+            ) from exc
+    res = fit(
+        module,
+        dm,
+        c,
+        out,
+        monitor=str(c.get("monitor", "val/loss")),
+        mode="min",
+        early_stopping=c.get("early_stopping"),
+    )
     return {**res, "data": dm.describe(), "init_checkpoint": init}
