@@ -9,8 +9,8 @@ import urllib.request
 import cv2
 import numpy as np
 import pytest
-
 from conftest import run_job
+
 from nser.annotate import Annotator, make_server
 from nser.geometry.obb import PART_BACK, PART_FRONT
 from nser.geometry.split import split_by_front_point

@@ -6,7 +6,6 @@ import json
 
 import pandas as pd
 import pytest
-
 from conftest import run_job
 
 TINY = ["preset=quick", "camera.width=160", "camera.height=90", "generate.progress=false"]

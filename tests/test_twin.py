@@ -152,10 +152,10 @@ def test_gym_env_reset_and_step(sim_cfg, camera_cfg, drone_cfg):
 
 
 def test_shifted_twin_keeps_ground_truth_aligned(sim_cfg, camera_cfg):
+    from conftest import CONF
     from hydra import compose, initialize_config_dir
     from omegaconf import OmegaConf
 
-    from conftest import CONF
     from nser.sim.twin import Twin
 
     with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):

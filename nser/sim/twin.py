@@ -22,7 +22,6 @@ import pybullet as pb
 from nser.core.errors import ConfigError, check_choice, check_range
 from nser.geometry.camera import Intrinsics, camera_rotation
 from nser.geometry.obb import PART_BACK, PART_FRONT
-from nser.sim import appearance
 from nser.sim.room import Lighting, RoomGeometry, RoomRenderer
 from nser.sim.scene import Scene
 from nser.sim.textures import carpet_texture, floor_texture, wall_texture
