@@ -72,7 +72,8 @@ def train_yolo(dataset_yaml: Path, out_dir: Path, y: Mapping[str, Any]) -> dict[
         single_cls=True,
         seed=int(y.get("seed", 0)),
         deterministic=False,
-        pretrained=False,
+        # start from the given .pt's weights; from scratch for the architecture yaml
+        pretrained=bool(y.get("weights")) and not str(y.get("weights")).endswith((".yaml", ".yml")),
         verbose=False,
         patience=int(y.get("patience", 50)),
         mosaic=float(y.get("mosaic", 1.0)),
