@@ -47,11 +47,11 @@ def bench_render(cfg: DictConfig) -> dict[str, Any]:
     poses = [Pose2D.from_cfg(p) for p in sim["poses"].values()] + [Pose2D.from_cfg(sim["goal"])]
     alt = float(cfg.drone.altitude)
     results: dict[str, Any] = {}
-    for quality in b.qualities:
-        twin = Twin(sim, camera, quality=quality)
+    for renderer, quality in [(r, q) for r in b.get("renderers", ["tiny"]) for q in b.qualities]:
+        twin = Twin(dict(sim, renderer=renderer), camera, quality=quality)
         try:
             for rgb in (True, False):
-                name = f"twin_{quality}_{'rgb' if rgb else 'gt_only'}"
+                name = f"twin_{quality}_{'rgb' if rgb else 'gt_only'}" + ("" if renderer == "tiny" else f"_{renderer}")
                 for p in poses[: int(b.warmup)]:
                     twin.render(p.x, p.y, alt, p.yaw, rgb=rgb)
                 times = []

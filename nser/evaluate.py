@@ -125,7 +125,7 @@ def run(cfg: DictConfig, out: Path) -> dict:
         c["controller"]["name"],
         c["perception"]["name"],
         poses,
-        ibvs_mode=c["controller"].get("ibvs", {}).get("mode"),
+        ibvs_mode=c["controller"].get("ibvs", {}).get("mode"), label=c["controller"].get("label", c["controller"]["name"]),
         runs_per_pose=int(e["runs_per_pose"]),
         car_size_m=car_size,
         goal_points=s.goal.tolist(),
@@ -144,7 +144,7 @@ def run(cfg: DictConfig, out: Path) -> dict:
 
 def report(out: Path, doc: dict, c: dict) -> None:
     """Table and plots of one evaluation folder."""
-    label = f"{doc['controller']} ({doc['perception']})"
+    label = f"{doc.get('label', doc['controller'])} ({doc['perception']})"
     atomic_write_text(
         out / "table.md",
         f"# Evaluation: {label}\n\n"

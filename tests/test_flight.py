@@ -130,7 +130,7 @@ def test_evaluate_job_writes_metrics_table_and_plots(tmp_path):
             "status_counts",
         } <= set(M)
     assert m["mean"]["success_rate"] == 1.0
-    assert "| Left | teacher (oracle) |" in (out / "table.md").read_text()
+    assert "| Left | NSER-IBVS (oracle) |" in (out / "table.md").read_text()
     for png in ("trajectories.png", "evolution.png"):
         assert (out / png).read_bytes()[:4] == b"\x89PNG"
     # a re-run into the same folder resumes: nothing is flown again

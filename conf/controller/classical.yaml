@@ -4,3 +4,4 @@ defaults:
   - _self_
 ibvs:
   mode: classical
+label: classical 6-DOF IBVS

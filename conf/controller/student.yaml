@@ -1,4 +1,5 @@
 # The student CNN: frame → commands (controller=student ckpt=PATH)
 name: student
+label: student
 checkpoint: ${oc.select:ckpt,null}
 device: cpu

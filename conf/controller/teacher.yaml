@@ -1,5 +1,6 @@
 # NSER-IBVS teacher: ordered oriented-box keypoints → reduced IBVS law → PCMD (DESIGN §3–§4).
 name: teacher
+label: NSER-IBVS
 ibvs:
   mode: reduced              # reduced (the paper's 3-DOF law) | classical (6-DOF, executable part)
   depth_model: ground_plane  # ground_plane (true depth of ground points from altitude and gimbal) | constant (authors': Z = z0·sqrt(1 + x² + y²))

@@ -3,6 +3,7 @@
 defaults:
   - teacher
   - _self_
+label: NSER-IBVS (authors' settings)
 ibvs:
   depth_model: constant
 commands:

@@ -6,7 +6,7 @@ defaults:
 experiment_name: student_finetune_real
 data:
   labels: [data/real/labels/labels.csv]      # python -m nser.label on recorded real flights
-  bounds: real
+  bounds: checkpoint       # the pretrained student's bounds (or real: paper Table 1, computed)
 init_checkpoint: ???       # the best checkpoint of experiment=student_pretrain_sim (its summary.json)
 model:
   lr: 3.0e-4

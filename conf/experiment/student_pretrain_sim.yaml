@@ -5,7 +5,8 @@ experiment_name: student_pretrain_sim
 data:
   labels: [data/labels/default/labels.csv]   # label tables from python -m nser.label
   val_labels: null         # null: split the runs of `labels` (val_fraction); or separate tables
-  bounds: sim              # sim | real (paper Table 1) | computed (min/max of the labels)
+  bounds: computed         # computed (min/max of the labels, as the paper derived Table 1) | sim | real
+  frame_stride: 1          # keep every n-th frame of each run
   val_fraction: 0.15       # by run: frames of one run never on both sides
   batch_size: 32
   num_workers: 2

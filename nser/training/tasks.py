@@ -190,9 +190,15 @@ def train_student_task(c: dict, out: Path) -> dict[str, Any]:
         image_size=int(d["image_size"]),
         val_label_tables=d.get("val_labels"),
     )
-    # resolve the bounds once (a preset, or computed from the tables) so the module and the data
-    # module record the same numbers
-    bounds = StudentDataModule(bounds=d["bounds"], **kw).bounds.to_dict()
+    # resolve the bounds once (a preset, computed from the tables, or the init checkpoint's) so the
+    # module and the data module record the same numbers
+    init = c.get("init_checkpoint")
+    if d["bounds"] == "checkpoint":
+        if not init or not Path(str(init)).is_file():
+            raise DataError(f"data.bounds=checkpoint needs an existing init_checkpoint (got {init!r}).")
+        bounds = dict(torch.load(str(init), map_location="cpu", weights_only=False)["hyper_parameters"]["bounds"])
+    else:
+        bounds = StudentDataModule(bounds=d["bounds"], **kw).bounds.to_dict()
     dm = StudentDataModule(bounds=bounds, **kw)
     module = StudentModule(
         arch=m["arch"],
@@ -201,7 +207,6 @@ def train_student_task(c: dict, out: Path) -> dict[str, Any]:
         weight_decay=float(m["weight_decay"]),
         image_size=int(d["image_size"]),
     )
-    init = c.get("init_checkpoint")
     if init:
         if not Path(str(init)).is_file():
             raise DataError(

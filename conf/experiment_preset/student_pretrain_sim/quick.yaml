@@ -2,6 +2,7 @@
 data:
   labels: [data/labels/quick/labels.csv]
   copies: 1
+  frame_stride: 3
   batch_size: 16
 model:
   arch: student_fast
