@@ -180,8 +180,19 @@ def train_student_task(c: dict, out: Path) -> dict[str, Any]:
     L.seed_everything(int(c.get("seed", 0)), workers=True)
     d, m = c["data"], c["model"]
     _check_labels(list(d["labels"]), bool(c.get("real_data_hint", False)))
+    tables = [str(t) for t in d["labels"]]
+    stride = int(d.get("frame_stride", 1))
+    if stride > 1:  # every stride-th frame of each run (consecutive 15 Hz frames are near copies)
+        import pandas as pd
+
+        from nser.core.io import atomic_write_text
+
+        df = pd.concat([pd.read_csv(t) for t in tables], ignore_index=True)
+        sub = df[df["frame"] % stride == 0] if "frame" in df else df.iloc[::stride]
+        atomic_write_text(out / "labels_subsampled.csv", sub.to_csv(index=False))
+        tables = [str(out / "labels_subsampled.csv")]
     kw = dict(
-        label_tables=list(d["labels"]),
+        label_tables=tables,
         val_fraction=float(d["val_fraction"]),
         batch_size=int(d["batch_size"]),
         num_workers=int(d["num_workers"]),
