@@ -51,7 +51,9 @@ def bench_render(cfg: DictConfig) -> dict[str, Any]:
         twin = Twin(dict(sim, renderer=renderer), camera, quality=quality)
         try:
             for rgb in (True, False):
-                name = f"twin_{quality}_{'rgb' if rgb else 'gt_only'}" + ("" if renderer == "tiny" else f"_{renderer}")
+                name = f"twin_{quality}_{'rgb' if rgb else 'gt_only'}" + (
+                    "" if renderer == "tiny" else f"_{renderer}"
+                )
                 for p in poses[: int(b.warmup)]:
                     twin.render(p.x, p.y, alt, p.yaw, rgb=rgb)
                 times = []

@@ -42,18 +42,20 @@ def test_teacher_flights_record_frames_and_commands(teacher_runs):
         assert len(list((run / "images").glob("*.jpg"))) == len(df)
 
 
-def test_label_reproduces_the_recorded_teacher_commands(teacher_runs, tmp_path):
-    out = tmp_path / "lab"
-    res = run_job(
-        "label",
-        f"label.source={teacher_runs}",
-        "camera.width=160",
-        "camera.height=90",
-        "label.progress=false",
-        f"hydra.run.dir={out}",
-    )
+LABEL_ARGS = ["camera.width=160", "camera.height=90", "label.progress=false"]
+
+
+@pytest.fixture(scope="module")
+def labels(teacher_runs, tmp_path_factory):
+    out = tmp_path_factory.mktemp("lab") / "labels"
+    res = run_job("label", f"label.source={teacher_runs}", *LABEL_ARGS, f"hydra.run.dir={out}")
     assert res.returncode == 0, res.stderr[-3000:]
-    labels = pd.read_csv(out / "labels.csv")
+    return out / "labels.csv"
+
+
+def test_label_reproduces_the_recorded_teacher_commands(teacher_runs, labels):
+    out = labels.parent
+    labels = pd.read_csv(labels)
     assert {"image", "run", "frame", "cmd_roll", "cmd_pitch", "cmd_yaw", "error_px"} <= set(
         labels.columns
     )
@@ -74,14 +76,8 @@ def test_label_reproduces_the_recorded_teacher_commands(teacher_runs, tmp_path):
     )
     assert "vx min" in (out / "bounds.md").read_text()
     # resumes: a second run reads the per-run tables back
-    res = run_job(
-        "label",
-        f"label.source={teacher_runs}",
-        "camera.width=160",
-        "camera.height=90",
-        "label.progress=false",
-        f"hydra.run.dir={out}",
-    )
+    res = run_job("label", f"label.source={teacher_runs}", *LABEL_ARGS, f"hydra.run.dir={out}")
+    assert res.returncode == 0, res.stderr[-3000:]
     assert json.loads((out / "summary.json").read_text())["runs_resumed"] == 2
 
 
@@ -117,21 +113,6 @@ def test_label_skips_frames_without_a_target(tmp_path):
 def test_label_needs_a_source(tmp_path):
     res = run_job("label", f"hydra.run.dir={tmp_path}")
     assert res.returncode == 2 and "label.source" in res.stderr
-
-
-@pytest.fixture(scope="module")
-def labels(teacher_runs, tmp_path_factory):
-    out = tmp_path_factory.mktemp("lab") / "labels"
-    res = run_job(
-        "label",
-        f"label.source={teacher_runs}",
-        "camera.width=160",
-        "camera.height=90",
-        "label.progress=false",
-        f"hydra.run.dir={out}",
-    )
-    assert res.returncode == 0, res.stderr[-3000:]
-    return out / "labels.csv"
 
 
 STUDENT = [

@@ -83,7 +83,13 @@ def fly(
             mon = monitor(obs) if monitor is not None else None
             kp_m = mon.keypoints if mon is not None else d.keypoints
             err_m = None if kp_m is None else float(np.linalg.norm((goal - kp_m).reshape(-1)))
-            found = kp_m is not None if monitor is not None else d.valid
+            # "target lost" is the controller's own view (its perception); a student has none, so
+            # the twin's monitor tells whether the car is still in the frame
+            found = (
+                d.valid
+                if controller.termination_rule == "teacher" or monitor is None
+                else kp_m is not None
+            )
             status = term.update(
                 obs.t,
                 d.error_norm if controller.termination_rule == "teacher" else err_m,

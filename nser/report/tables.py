@@ -12,7 +12,9 @@ def _f(x, nd: int = 3) -> str:
 
 def table3(docs: Sequence[Mapping], labels: Sequence[str] | None = None) -> str:
     """One row per (pose, controller); ``docs`` are ``metrics.json`` documents."""
-    labels = list(labels or [f"{d.get('label', d['controller'])} ({d['perception']})" for d in docs])
+    labels = list(
+        labels or [f"{d.get('label', d['controller'])} ({d['perception']})" for d in docs]
+    )
     poses = list(docs[0]["poses"].keys())
     lines = [
         "| Pose | Method | Flight (distance m / time s) ↓ | Norm error (px) ↓ | IoU ↑ | IoU box ↑ | Success | Runs |",
@@ -30,7 +32,9 @@ def table3(docs: Sequence[Mapping], labels: Sequence[str] | None = None) -> str:
 
 
 def status_table(docs: Sequence[Mapping], labels: Sequence[str] | None = None) -> str:
-    labels = list(labels or [f"{d.get('label', d['controller'])} ({d['perception']})" for d in docs])
+    labels = list(
+        labels or [f"{d.get('label', d['controller'])} ({d['perception']})" for d in docs]
+    )
     statuses = sorted({s for d in docs for s in d["mean"]["status_counts"]})
     lines = ["| Method | " + " | ".join(statuses) + " |", "| --- |" + " --- |" * len(statuses)]
     for label, d in zip(labels, docs, strict=True):

@@ -206,8 +206,14 @@ def train_student_task(c: dict, out: Path) -> dict[str, Any]:
     init = c.get("init_checkpoint")
     if d["bounds"] == "checkpoint":
         if not init or not Path(str(init)).is_file():
-            raise DataError(f"data.bounds=checkpoint needs an existing init_checkpoint (got {init!r}).")
-        bounds = dict(torch.load(str(init), map_location="cpu", weights_only=False)["hyper_parameters"]["bounds"])
+            raise DataError(
+                f"data.bounds=checkpoint needs an existing init_checkpoint (got {init!r})."
+            )
+        bounds = dict(
+            torch.load(str(init), map_location="cpu", weights_only=False)["hyper_parameters"][
+                "bounds"
+            ]
+        )
     else:
         bounds = StudentDataModule(bounds=d["bounds"], **kw).bounds.to_dict()
     dm = StudentDataModule(bounds=bounds, **kw)
