@@ -8,8 +8,6 @@ table in the layout of paper Table 3, and the trajectory and evolution plots.
 from __future__ import annotations
 
 import logging
-from concurrent.futures import ProcessPoolExecutor, as_completed
-from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
 
@@ -18,7 +16,7 @@ from omegaconf import DictConfig
 
 from nser.core.errors import ConfigError
 from nser.core.io import atomic_write_text, read_json, write_json
-from nser.core.job import cli, to_container
+from nser.core.job import cli, parallel, to_container
 from nser.flight.goal import save_goal
 from nser.flight.loop import fly
 from nser.flight.session import Session, build_session
@@ -114,11 +112,12 @@ def run(cfg: DictConfig, out: Path) -> dict:
                 done[(p, k)] = fly_one(c, p, k, str(flights_dir))
                 bar.advance(task)
         elif todo:
-            with ProcessPoolExecutor(workers, mp_context=get_context("spawn")) as pool:
-                futs = {pool.submit(fly_one, c, p, k, str(flights_dir)): (p, k) for p, k in todo}
-                for fut in as_completed(futs):
-                    done[futs[fut]] = fut.result()
-                    bar.advance(task)
+
+            def collect(t: tuple, summary: dict) -> None:
+                done[(t[1], t[2])] = summary
+                bar.advance(task)
+
+            parallel(fly_one, [(c, p, k, str(flights_dir)) for p, k in todo], workers, collect)
     flights = [done[j] for j in jobs]
     doc = metrics_document(
         flights,

@@ -12,8 +12,6 @@ import math
 import os
 import time
 from collections.abc import Mapping
-from concurrent.futures import ProcessPoolExecutor, as_completed
-from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
 
@@ -22,7 +20,7 @@ from omegaconf import DictConfig
 
 from nser.core.errors import ConfigError, DataError, check_choice, check_range
 from nser.core.io import atomic_dir, remove_stale_temporaries
-from nser.core.job import cli, to_container
+from nser.core.job import cli, parallel, to_container
 from nser.data.runs import RunWriter, check_run, spec_hash, write_dataset_yaml
 from nser.sim.drone import DroneParams, DroneState, KinematicDrone
 from nser.sim.textures import CARPET_STYLES
@@ -326,14 +324,17 @@ def run(cfg: DictConfig, out: Path) -> dict:
                 stats.append(generate_run(spec, jobcfg, str(runs_dir), int(g.jpeg_quality)))
                 bar.advance(task)
         elif todo:
-            with ProcessPoolExecutor(workers, mp_context=get_context("spawn")) as pool:
-                futs = {
-                    pool.submit(generate_run, s, jobcfg, str(runs_dir), int(g.jpeg_quality)): s
-                    for s in todo
-                }
-                for fut in as_completed(futs):
-                    stats.append(fut.result())
-                    bar.advance(task)
+
+            def collect(_t: tuple, st: dict) -> None:
+                stats.append(st)
+                bar.advance(task)
+
+            parallel(
+                generate_run,
+                [(s, jobcfg, str(runs_dir), int(g.jpeg_quality)) for s in todo],
+                workers,
+                collect,
+            )
     wall = time.perf_counter() - t0
     train = [runs_dir / s["name"] for s in specs if s["split"] == "train"]
     val = [runs_dir / s["name"] for s in specs if s["split"] == "val"]

@@ -136,5 +136,49 @@ def cli(name: str, run: Callable[[DictConfig, Path], dict], config_name: str | N
     return _main()
 
 
+def init_worker(threads: int) -> None:
+    """Worker-process initialiser: share the cores (torch/OpenMP threads) instead of oversubscribing."""
+    os.environ["OMP_NUM_THREADS"] = str(threads)
+    try:
+        import torch
+
+        torch.set_num_threads(threads)
+    except ImportError:
+        pass
+
+
+def worker_threads(workers: int) -> int:
+    return max(1, (os.cpu_count() or 1) // max(1, workers))
+
+
+def parallel(
+    fn: Callable, tasks: list[tuple], workers: int, on_result: Callable[[tuple, Any], None]
+) -> None:
+    """Run ``fn(*task)`` for every task in spawned worker processes (one thread share each).
+
+    On an interruption (Ctrl-C, SIGTERM) pending tasks are cancelled and the workers terminated,
+    so no orphan keeps writing after the job has stopped; finished tasks stay done (resume).
+    """
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+    from multiprocessing import get_context
+
+    pool = ProcessPoolExecutor(
+        workers,
+        mp_context=get_context("spawn"),
+        initializer=init_worker,
+        initargs=(worker_threads(workers),),
+    )
+    try:
+        futs = {pool.submit(fn, *t): t for t in tasks}
+        for fut in as_completed(futs):
+            on_result(futs[fut], fut.result())
+    except BaseException:
+        for proc in list(getattr(pool, "_processes", {}).values()):
+            proc.terminate()
+        pool.shutdown(wait=False, cancel_futures=True)
+        raise
+    pool.shutdown(wait=True)
+
+
 def to_container(cfg: DictConfig) -> dict:
     return OmegaConf.to_container(cfg, resolve=True)  # type: ignore[return-value]
