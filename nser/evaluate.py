@@ -122,7 +122,7 @@ def run(cfg: DictConfig, out: Path) -> dict:
     doc = metrics_document(
         flights,
         c["controller"]["name"],
-        c["perception"]["name"],
+        c["perception"]["name"] if c["controller"]["name"] == "teacher" else "no perception",
         poses,
         ibvs_mode=c["controller"].get("ibvs", {}).get("mode"),
         label=c["controller"].get("label", c["controller"]["name"]),
