@@ -1,9 +1,10 @@
-# python -m nser.benchmark benchmark=<mode>: timing jobs (writes benchmark.json)
+# python -m nser.benchmark [benchmark=latency|render]: timing jobs (writes benchmark.json)
 defaults:
   - sim: twin
   - camera: anafi
   - drone: anafi
-  - benchmark: render
+  - controller: teacher
+  - benchmark: latency
   - _self_
   - preset: default
   - override hydra/job_logging: nser

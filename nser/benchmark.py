@@ -1,41 +1,32 @@
 """``python -m nser.benchmark``: timing jobs, selected by ``benchmark=``.
 
+- ``benchmark=latency`` (default): paper Table 4 — per-frame latency of the teacher paths and the
+  students over the same 640×360 twin frames, 30 trials after warm-up, on the CPU and on CUDA
+  when present, with parameters, FLOPs and peak memory (:mod:`nser.perf`).
 - ``benchmark=render``: frames/s of the twin at the configured resolution for each render quality,
   with RGB (room + objects) and ground truth only (objects), over the same poses.
 
-Writes ``benchmark.json`` (DESIGN §6 layout: per evaluator avg/std/median/min/max ms and fps, plus
-the machine and the device).
+Writes ``benchmark.json`` (DESIGN §6 layout: per evaluator avg/std/median/min/max ms and fps,
+params and GFLOPs, plus the machine and the device) and, for latency, ``latency.md`` (Table 4).
 """
 
 from __future__ import annotations
 
+import logging
 import math
 import time
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 from omegaconf import DictConfig
 
-from nser.core.errors import check_choice
-from nser.core.io import write_json
+from nser.core.errors import check_choice, check_range
+from nser.core.io import atomic_write_text, write_json
 from nser.core.job import cli, machine_info, to_container
+from nser.perf import latency_stats
 
-MODES = ("render",)
-
-
-def latency_stats(times_s: list[float] | np.ndarray) -> dict[str, float]:
-    """avg/std/median/min/max in ms and fps of per-frame times (seconds)."""
-    t = np.asarray(times_s, float) * 1000.0
-    return {
-        "avg_ms": round(float(t.mean()), 3),
-        "std_ms": round(float(t.std()), 3),
-        "median_ms": round(float(np.median(t)), 3),
-        "min_ms": round(float(t.min()), 3),
-        "max_ms": round(float(t.max()), 3),
-        "fps": round(1000.0 / float(t.mean()), 2),
-        "n": int(t.size),
-    }
+MODES = ("latency", "render")
+log = logging.getLogger("nser")
 
 
 def bench_render(cfg: DictConfig) -> dict[str, Any]:
@@ -68,19 +59,89 @@ def bench_render(cfg: DictConfig) -> dict[str, Any]:
     return results
 
 
+def bench_latency(cfg: DictConfig, out: Path) -> dict[str, Any]:
+    """Table 4: every evaluator over the same frames, per device (see :mod:`nser.perf`)."""
+    import torch
+
+    from nser import perf
+
+    b = cfg.benchmark
+    check_range("benchmark.trials", int(b.trials), 1, 10_000)
+    check_range("benchmark.warmup", int(b.warmup), 0, 1000)
+    names = [str(n) for n in b.evaluators]
+    for n in names:
+        check_choice("benchmark.evaluators[]", n, perf.EVALUATORS)
+    devices, skipped = perf.devices_to_run([str(d) for d in b.devices])
+    gimbal = float(b.gimbal_deg)
+    frames, goal, intr = perf.render_frames(
+        to_container(cfg.sim),
+        to_container(cfg.camera),
+        float(cfg.drone.altitude),
+        gimbal,
+        str(b.quality),
+    )
+    frames = frames[: int(b.frames)] if b.frames else frames
+    ctx = {
+        "weights": to_container(b.weights),
+        "intr": intr,
+        "goal": goal,
+        "controller": to_container(cfg.controller),
+        "altitude": float(cfg.drone.altitude),
+        "gimbal_deg": gimbal,
+        "threads": b.threads,
+    }
+    results: dict[str, Any] = {}
+    by_device: dict[str, dict[str, Any]] = {}
+    for device in devices:
+        dev = "cuda:0" if device == "cuda" else "cpu"
+        for name in names:
+            if not perf.runs_on(name, device):
+                continue
+            key = name if device == "cpu" else f"{name}@cuda"
+            args = (name, ctx, frames, dev, int(b.trials), int(b.warmup), str(out))
+            log.info("benchmark %s on %s (%d frames × %d trials)", name, dev, len(frames), b.trials)
+            res = (
+                perf.run_isolated(perf.time_evaluator, *args)
+                if b.isolate
+                else (perf.time_evaluator(*args))
+            )
+            results[key] = res
+            by_device.setdefault(device, {})[name] = res
+            log.info("  %s: %.1f ms (%.1f fps)", key, res["avg_ms"], res["fps"])
+    return {
+        "evaluators": results,
+        "speedups": {d: perf.speedups(r) for d, r in by_device.items()},
+        "skipped_devices": skipped,
+        "frames": [f.name for f in frames],
+        "trials": int(b.trials),
+        "warmup_passes": int(b.warmup),
+        "cuda": torch.cuda.get_device_name(0) if "cuda" in devices else None,
+    }
+
+
 def run(cfg: DictConfig, out: Path) -> dict:
     mode = str(cfg.benchmark.mode)
     check_choice("benchmark.mode", mode, MODES)
-    evaluators = bench_render(cfg)
-    doc = {
+    doc: dict[str, Any] = {
         "mode": mode,
         "resolution": [int(cfg.camera.width), int(cfg.camera.height)],
         "device": "cpu",
         "machine": machine_info(),
-        "evaluators": evaluators,
     }
+    if mode == "render":
+        doc["evaluators"] = bench_render(cfg)
+    else:
+        doc.update(bench_latency(cfg, out))
+        if doc["cuda"]:
+            doc["device"] = f"cpu + cuda ({doc['cuda']})"
+        from nser.report.tables import table4
+
+        atomic_write_text(out / "latency.md", table4(doc))
     write_json(out / "benchmark.json", doc)
-    return {"benchmark_json": str(out / "benchmark.json"), "evaluators": evaluators}
+    summary = {"benchmark_json": str(out / "benchmark.json"), "evaluators": doc["evaluators"]}
+    if "speedups" in doc:
+        summary["speedups"] = doc["speedups"]
+    return summary
 
 
 def main() -> Any:

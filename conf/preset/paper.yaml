@@ -13,3 +13,6 @@ eval:
   runs_per_pose: 100     # the paper: 100 runs per start pose (800 flights)
 label:
   name: paper
+benchmark:
+  trials: 30
+  devices: [cpu, cuda]

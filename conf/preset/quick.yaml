@@ -12,3 +12,7 @@ eval:
   runs_per_pose: 2
 label:
   name: quick
+benchmark:
+  trials: 3
+  warmup: 1
+  frames: 3

@@ -24,13 +24,14 @@ class StudentController:
     needs_rgb = True
 
     def __init__(self, module: Any) -> None:
-        self.module = module.eval()
+        # a StudentModule (torch) or an OnnxStudent (onnxruntime): both have predict_pcmd
+        self.module = module.eval() if hasattr(module, "eval") else module
 
     @classmethod
     def from_config(cls, cfg: Mapping[str, Any], intr: Intrinsics) -> StudentController:
         from nser.models.student import StudentModule
 
-        ckpt = cfg.get("checkpoint")
+        ckpt = cfg.get("checkpoint")  # .ckpt (torch) or .onnx (from `python -m nser.export`)
         if not ckpt:
             raise DataError(
                 "controller=student needs a checkpoint: pass ckpt=PATH (the best_checkpoint of `python -m nser.train experiment=student_pretrain_sim`, in its summary.json)."
@@ -39,6 +40,10 @@ class StudentController:
             raise DataError(
                 f"student checkpoint {ckpt} does not exist; train one with `python -m nser.train experiment=student_pretrain_sim`."
             )
+        if str(ckpt).endswith(".onnx"):
+            from nser.deploy.onnx import OnnxStudent
+
+            return cls(OnnxStudent(ckpt))
         try:
             module = StudentModule.load_from_checkpoint(
                 str(ckpt), map_location=str(cfg.get("device", "cpu")), weights_only=False

@@ -51,6 +51,19 @@ class SplitterPredictor:
             raise DataError(self._bad(path, exc)) from exc
         except (pickle.UnpicklingError, zipfile.BadZipFile) as exc:
             raise DataError(self._bad(path, exc)) from exc
+        self._setup(module, device, mode)
+        self.checkpoint_path: Path | None = path
+
+    @classmethod
+    def from_module(cls, module, device: str = "cpu", mode: str | None = None) -> SplitterPredictor:
+        """Wrap an in-memory :class:`~nser.models.splitter.SplitterModule` (e.g. an untrained
+        one, for timing: the cost of a forward pass does not depend on the weights)."""
+        self = cls.__new__(cls)
+        self._setup(module, device, mode)
+        self.checkpoint_path = None
+        return self
+
+    def _setup(self, module, device: str, mode: str | None) -> None:
         if mode is not None:
             check_choice("perception.splitter_mode", mode, INPUT_MODES)
         hp = module.hparams
@@ -61,7 +74,6 @@ class SplitterPredictor:
         self.full_size = None if full_size is None else tuple(int(v) for v in full_size)
         self.device = torch.device(device)
         self.module = module.to(self.device).eval()
-        self.checkpoint_path = path
 
     @staticmethod
     def _bad(path: Path, exc: BaseException) -> str:

@@ -41,3 +41,22 @@ def status_table(docs: Sequence[Mapping], labels: Sequence[str] | None = None) -
         c = d["mean"]["status_counts"]
         lines.append(f"| {label} | " + " | ".join(str(c.get(s, 0)) for s in statuses) + " |")
     return "\n".join(lines) + "\n"
+
+
+def table4(doc: Mapping) -> str:
+    """Per-frame latency per evaluator (paper Table 4 layout) from a ``benchmark.json``."""
+    lines = [
+        "| Evaluator | Device | Params | GFLOPs | Avg (ms) | Std | Median | Min | Max | FPS | Peak RSS (MB) |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    for name, r in doc["evaluators"].items():
+        lines.append(
+            f"| {name.split('@')[0]} | {r.get('device', '')} | {r['params']:,} | {r['gflops']:.2f} "
+            f"| {r['avg_ms']:.1f} | {r['std_ms']:.1f} | {r['median_ms']:.1f} | {r['min_ms']:.1f} "
+            f"| {r['max_ms']:.1f} | {r['fps']:.1f} | {r.get('peak_rss_mb', '–')} |"
+        )
+    for device, sp in (doc.get("speedups") or {}).items():
+        if sp:
+            parts = ", ".join(f"{k.split('_vs_')[0]} {v:.1f}×" for k, v in sp.items())
+            lines.append(f"\nSpeed-up over the paper's teacher path on {device}: {parts}.")
+    return "\n".join(lines) + "\n"
