@@ -15,6 +15,7 @@ fly:
   pose: up_left      # one of the 8 start poses (conf/sim/twin.yaml) or goal
   seed: 0            # jitter of the start pose
   video: false       # write an annotated flight.mp4
+  capture_only: false  # only capture the goal features (goal.json, goal.png in the twin); no flight
 ckpt: null           # controller=student: the student checkpoint
 goal:
   file: null         # goal keypoints JSON; null = capture from the twin's goal pose

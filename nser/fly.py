@@ -25,6 +25,8 @@ def run(cfg: DictConfig, out: Path) -> dict:
     s = build_session(c)
     try:
         save_goal(out / "goal.json", s.goal, s.backend.intr, source=s.goal_source)
+        if c["fly"].get("capture_only"):
+            return capture_summary(s, out, float(c["flight"]["gimbal_deg"]))
         res = fly(
             s.backend,
             s.controller,
@@ -47,7 +49,9 @@ def run(cfg: DictConfig, out: Path) -> dict:
         m["time_s"],
         m["error_px"],
     )
+    rec = getattr(s.backend, "last_recording", None)  # backend=olympe backend.record.enabled
     return {
+        **({"recording": str(rec)} if rec else {}),
         "pose": c["fly"]["pose"],
         "seed": c["fly"]["seed"],
         "controller": c["controller"]["name"],
@@ -57,6 +61,25 @@ def run(cfg: DictConfig, out: Path) -> dict:
         "error": res.error,
         **m,
     }
+
+
+def capture_summary(s, out: Path, gimbal_deg: float) -> dict:
+    """``fly.capture_only=true``: the goal features (goal.json) and, in the twin, the goal view
+    with its keypoints drawn (goal.png), without flying."""
+    import cv2
+
+    from nser.core.io import atomic_write_bytes
+    from nser.report.video import annotate
+
+    if getattr(s.backend, "twin", None) is not None:
+        s.backend.start("goal", seed=0, gimbal_deg=float(gimbal_deg))
+        obs = s.backend.observe(rgb=True)
+        row = {"t": 0.0, "error_px": 0.0, "cmd_roll": 0, "cmd_pitch": 0, "cmd_yaw": 0}
+        ok, png = cv2.imencode(".png", annotate(obs.rgb, s.goal, s.goal, row))
+        if ok:
+            atomic_write_bytes(out / "goal.png", png.tobytes())
+    log.info("goal features from %s: %s", s.goal_source, s.goal.round(1).tolist())
+    return {"goal_json": str(out / "goal.json"), "points": s.goal.tolist(), "source": s.goal_source}
 
 
 def main() -> Any:

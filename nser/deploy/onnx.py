@@ -84,6 +84,7 @@ def export_student_onnx(module: Any, path: str | os.PathLike, opset: int = OPSET
         entry.key, entry.value = META_KEY, json.dumps(meta)
         onnx.checker.check_model(model)
         onnx.save(model, tmp)
+        os.chmod(tmp, 0o644)  # mkstemp makes 0600
         os.replace(tmp, path)
     finally:
         if os.path.exists(tmp):

@@ -3,7 +3,9 @@
 
 A backend takes off and tilts the gimbal (:meth:`start`), yields processed frames
 (:meth:`observe`), holds a PCMD command for a duration (:meth:`send`), lets time pass until the
-next processed frame (:meth:`advance`) and lands (:meth:`land`).
+next processed frame (:meth:`advance`) and lands (:meth:`land`, told the flight's status).
+A backend may also have ``report(obs, decision, row, found)``, which the loop calls for every
+processed frame (the real backend's safety supervisor watches the target and records there).
 """
 
 from __future__ import annotations
@@ -33,7 +35,7 @@ class Backend(Protocol):
 
     def advance(self, dt: float) -> None: ...
 
-    def land(self) -> None: ...
+    def land(self, status: str | None = None) -> None: ...
 
     def state(self) -> dict[str, float]: ...
 
@@ -102,7 +104,7 @@ class TwinBackend:
             self.drone.step(np.zeros(3), dt - held)
         self._cmd_left = max(0.0, self._cmd_left - dt)
 
-    def land(self) -> None:
+    def land(self, status: str | None = None) -> None:
         self._cmd[:] = 0
         self._cmd_left = 0.0
         self.landed = True

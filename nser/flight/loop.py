@@ -5,6 +5,10 @@ Rates (DESIGN §4): the 30 fps stream is processed every other frame (``frame_pe
 and each command lasts ``command_duration_s`` = 0.15 s (it expires into a hover if no new command
 arrives). A lost target gives a zero command (hover) while the timers keep running. A ``monitor``
 perception (the oracle in the twin) measures the image error of any controller for the metrics.
+
+Every way out lands: a termination rule, an exception (status ``error``), Ctrl-C/SIGTERM (status
+``interrupted``, then re-raised) or the real backend's safety supervisor (:class:`SafetyStop`,
+its status). On the wall clock, ``advance`` sleeps until the next processed frame is due.
 """
 
 from __future__ import annotations
@@ -17,6 +21,7 @@ from typing import Any
 
 import numpy as np
 
+from nser.flight.safety import SafetyStop
 from nser.flight.termination import Termination, TerminationConfig
 from nser.perception.base import Observation, Perception
 
@@ -74,6 +79,7 @@ def fly(
         writer = VideoWriter(video, backend.intr, fps=1.0 / period)
     rows: list[dict[str, Any]] = []
     status, err = None, None
+    report = getattr(backend, "report", None)  # a real backend's safety watch and recorder
     s0 = backend.state()
     try:
         while status is None:
@@ -123,13 +129,21 @@ def fly(
                 writer.write(obs.rgb, kp_m, goal, row)
             if on_frame is not None:
                 on_frame(obs, d, row)
+            if report is not None:
+                report(obs, d, row, bool(found))
             if status is None:
                 backend.advance(period)
+    except SafetyStop as exc:  # the backend's safety supervisor ended the flight
+        log.warning("flight stopped by the safety supervisor: %s", exc)
+        status, err = exc.status, str(exc)
+    except (KeyboardInterrupt, SystemExit):  # land, then let the interruption go on
+        status, err = "interrupted", "interrupted"
+        raise
     except Exception as exc:  # land safely on any error, and report it
         log.exception("flight failed")
         status, err = "error", f"{type(exc).__name__}: {exc}"
     finally:
-        backend.land()
+        backend.land(status)
         if writer is not None:
             writer.close()
     return FlightResult(status, rows, {"x": s0["x"], "y": s0["y"], "yaw": s0["yaw"]}, err)

@@ -36,6 +36,17 @@ def build_backend(cfg: Mapping[str, Any]):
     return OlympeBackend.from_config(cfg)
 
 
+def _twin_goal(cfg: Mapping[str, Any], perception, gimbal: float) -> np.ndarray:
+    """Goal features seen from the twin's goal pose (for a backend that cannot fly there)."""
+    from nser.flight.backends import TwinBackend
+
+    twin = TwinBackend(cfg["sim"], cfg["camera"], cfg["drone"])
+    try:
+        return capture_goal(twin, perception, gimbal)
+    finally:
+        twin.close()
+
+
 def build_session(cfg: Mapping[str, Any]) -> Session:
     """``cfg`` is the resolved job config as a plain dict."""
     backend = build_backend(cfg)
@@ -47,9 +58,13 @@ def build_session(cfg: Mapping[str, Any]) -> Session:
     if goal_file:
         goal, source = load_goal(Path(goal_file), intr), str(goal_file)
     else:
-        # capture from the twin's goal pose with the same perception (oracle for the student)
+        # capture from the twin's goal pose with the same perception (oracle for the student);
+        # a real drone (wall clock) is never flown there: its goal view comes from the twin too
         cap = perception or build_perception({"name": "oracle"}, intr)
-        goal, source = capture_goal(backend, cap, gimbal), "captured"
+        if getattr(backend, "clock", "sim") == "sim":
+            goal, source = capture_goal(backend, cap, gimbal), "captured"
+        else:
+            goal, source = _twin_goal(cfg, cap, gimbal), "captured in the twin"
     altitude = float(cfg["drone"]["altitude"])
     controller = build_controller(cfg["controller"], perception, intr, goal, altitude, gimbal)
     monitor = None

@@ -1,0 +1,34 @@
+# python -m nser.pipeline: everything on the embedded twin, stage by stage, cached and resumable
+defaults:
+  - _self_
+  - override hydra/job_logging: nser
+
+pipeline:
+  name: default
+  preset: quick        # preset of every stage: quick (a 2-core CPU) | default | paper (a GPU machine)
+  stages: all          # all, or a list: [generate, train_yolo, ...] (what they need runs too)
+  overrides:           # extra overrides per stage, e.g. "pipeline.overrides.train_yolo=['yolo.epochs=40']"
+    generate: []
+    train_yolo: []
+    train_splitter: []
+    goal: []
+    teacher_flights: []
+    label: []
+    train_student: []
+    shifted_flights: []
+    label_shifted: []
+    finetune: []
+    eval_teacher_oracle: []
+    eval_teacher_learned: []
+    eval_student: []
+    eval_shifted_zero_shot: []
+    eval_shifted_finetuned: []
+    benchmark: []
+  common: []           # overrides given to every stage, e.g. "pipeline.common=['camera.width=320']"
+  report: true         # write report.md / report.html at the end
+
+hydra:
+  run:
+    dir: outputs/pipeline/${pipeline.name}
+  job:
+    chdir: false

@@ -1,0 +1,765 @@
+"""The real Parrot Anafi / Parrot Sphinx backend, through Olympe, on the wall clock.
+
+Layers (only the first one imports Olympe, lazily, so nser and twin jobs never need it):
+
+- :class:`OlympeLink` — the thin adapter over ``olympe.Drone``: connect, video callbacks (YUV
+  frames), take-off, gimbal, piloting (PCMD), landing, telemetry. Any object with the same methods
+  (:class:`DroneLink`) can stand in for it: the tests fly a scripted drone double.
+- pure helpers — :func:`yuv_to_bgr` (I420/NV12 → BGR at the camera size) and
+  :func:`pcmd_to_piloting` (PCMD percentages → ``drone.piloting`` arguments, clamped).
+- :class:`OlympeBackend` — the :class:`nser.flight.backends.Backend` of the flight loop: it keeps
+  the newest frame, paces the loop on the wall clock, runs every command and event through the
+  safety supervisor (:mod:`nser.flight.safety`) and optionally records the flight as a run
+  folder in the shared format (:mod:`nser.data.runs`), ready for ``python -m nser.label``.
+
+Olympe pins an old protobuf that breaks wandb (DESIGN §5), so it lives in its own environment
+(``pip install -e ".[drone]"``; README "Real drone and Parrot Sphinx (Olympe)").
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import os
+import shutil
+import sys
+import tempfile
+import threading
+import time
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from datetime import datetime
+from pathlib import Path
+from typing import Any, Protocol
+
+import cv2
+import numpy as np
+
+from nser.core.errors import ConfigError, NserError
+from nser.flight.safety import Safety, SafetyConfig, SafetyStop, clamp_pcmd
+from nser.geometry.camera import Intrinsics
+from nser.perception.base import Observation
+
+log = logging.getLogger(__name__)
+
+REAL_ADDRESS = "192.168.42.1"  # an Anafi's own Wi-Fi
+SPHINX_ADDRESS = "10.202.0.1"  # the first Parrot Sphinx drone
+SKYCTRL_ADDRESS = "192.168.53.1"  # a SkyController 3 on USB (the pilot flies, we record)
+YUV_TO_BGR = {"I420": cv2.COLOR_YUV2BGR_I420, "NV12": cv2.COLOR_YUV2BGR_NV12}
+
+DRONE_ENV_HINT = (
+    "backend=olympe needs Parrot Olympe (the `parrot-olympe` package), which is not installed in "
+    "this environment. Olympe pins an old protobuf that breaks wandb, so it goes into a separate "
+    'environment: `python -m venv .venv-drone && . .venv-drone/bin/activate && pip install -e ".[drone]" '
+    "&& pip install --force-reinstall --no-deps opencv-python-headless`, then run "
+    "`python -m nser.fly backend=olympe ...` from that environment (twin jobs, training and "
+    "wandb stay in the main one; README: 'Real drone and Parrot Sphinx (Olympe)')."
+)
+
+
+def require_olympe():
+    """Import Olympe, or raise ConfigError saying how to install it (in its own environment)."""
+    try:
+        import olympe
+    except ImportError as exc:
+        raise ConfigError(DRONE_ENV_HINT) from exc
+    return olympe
+
+
+# ---- pure helpers ----------------------------------------------------------------------------
+
+
+def yuv_to_bgr(yuv: np.ndarray, fmt: str, width: int = 640, height: int = 360) -> np.ndarray:
+    """BGR (height, width, 3) of a packed YUV 4:2:0 frame ((3h/2, w) bytes, as Olympe gives it)."""
+    code = YUV_TO_BGR.get(str(fmt).upper())
+    if code is None:
+        raise ValueError(
+            f"YUV format {fmt!r} is not handled; the Olympe backend converts {sorted(YUV_TO_BGR)}."
+        )
+    a = np.ascontiguousarray(yuv, dtype=np.uint8)
+    if a.ndim != 2 or a.shape[0] % 3 or (a.shape[0] * 2 // 3) % 2 or a.shape[1] % 2:
+        raise ValueError(
+            f"a {fmt} frame must be a 2-D array of shape (3*h/2, w) with even h and w, got {a.shape}."
+        )
+    bgr = cv2.cvtColor(a, code)
+    if bgr.shape[:2] != (height, width):
+        bgr = cv2.resize(bgr, (width, height), interpolation=cv2.INTER_AREA)
+    return bgr
+
+
+def pcmd_to_piloting(
+    pcmd: Any, bounds: tuple[int, int, int] = (100, 100, 100)
+) -> tuple[int, int, int, int]:
+    """``drone.piloting(roll, pitch, yaw, gaz, ...)`` arguments of a PCMD [roll, pitch, yaw].
+
+    Our PCMD already follows the ARSDK convention (roll + = right, pitch + = forward, yaw + =
+    clockwise seen from above; DESIGN §3, :mod:`nser.ibvs.commands`), so the mapping is the
+    identity, clamped to ``bounds``; gaz is always 0 (altitude held).
+    """
+    r, p, y = (int(v) for v in clamp_pcmd(pcmd, bounds))
+    return r, p, y, 0
+
+
+# ---- the Olympe adapter ----------------------------------------------------------------------
+
+
+class DroneLink(Protocol):
+    """What the backend needs from a drone (Olympe, or a scripted double in tests)."""
+
+    def connect(self) -> None: ...
+
+    def start_video(self, on_frame: Callable[[np.ndarray, str], None]) -> None: ...
+
+    def takeoff(self, timeout: float) -> bool: ...
+
+    def set_gimbal(self, pitch_deg: float, timeout: float) -> bool: ...
+
+    def piloting(self, roll: int, pitch: int, yaw: int, gaz: int, duration: float) -> None: ...
+
+    def hover(self) -> None: ...
+
+    def land(self, timeout: float) -> bool: ...
+
+    def telemetry(self) -> dict[str, Any]: ...
+
+    def close(self) -> None: ...
+
+
+def _enum_name(v: Any) -> str:
+    return str(getattr(v, "name", v))
+
+
+class OlympeLink:
+    """``olympe.Drone`` behind the :class:`DroneLink` methods (the only code that needs Olympe)."""
+
+    def __init__(self, address: str, retries: int = 3) -> None:
+        olympe = require_olympe()
+        self.olympe, self.address, self.retries = olympe, str(address), int(retries)
+        try:
+            olympe.log.update_config({"loggers": {"olympe": {"level": "WARNING"}}})
+        except Exception:  # noqa: BLE001 - logging config differs across Olympe versions
+            pass
+        device = olympe.SkyController if self.address == SKYCTRL_ADDRESS else olympe.Drone
+        self.drone = device(self.address)
+        self._formats = {olympe.VDEF_I420: "I420", olympe.VDEF_NV12: "NV12"}
+        self._on_frame: Callable[[np.ndarray, str], None] | None = None
+        self._streaming = False
+        self._warned_format = False
+
+    def connect(self) -> None:
+        if not self.drone.connect(retry=self.retries):
+            raise NserError(
+                f"could not connect to the drone at backend.address={self.address} "
+                f"(after {self.retries} tries): join the drone's Wi-Fi ({REAL_ADDRESS}) or start "
+                f"Parrot Sphinx ({SPHINX_ADDRESS}), then retry."
+            )
+
+    def _raw_cb(self, yuv_frame) -> None:
+        fmt = self._formats.get(yuv_frame.format())
+        if fmt is None:
+            if not self._warned_format:
+                log.warning("video frames in an unhandled format %s: skipped", yuv_frame.format())
+                self._warned_format = True
+            return
+        arr = yuv_frame.as_ndarray()
+        if arr is not None and self._on_frame is not None:
+            self._on_frame(np.array(arr, copy=True), fmt)  # the buffer is Olympe's: copy it
+
+    def start_video(self, on_frame: Callable[[np.ndarray, str], None]) -> None:
+        self._on_frame = on_frame
+        streaming = getattr(self.drone, "streaming", None)
+        if streaming is not None:  # Olympe ≥ 7.2
+            streaming.set_callbacks(raw_cb=self._raw_cb, flush_raw_cb=lambda *_: True)
+            ok = streaming.start()
+        else:  # older Olympe
+            self.drone.set_streaming_callbacks(raw_cb=self._raw_cb)
+            ok = self.drone.start_video_streaming()
+        if ok is False:
+            raise NserError(f"the drone at {self.address} refused to start its video stream.")
+        self._streaming = True
+
+    def takeoff(self, timeout: float) -> bool:
+        from olympe.messages.ardrone3.Piloting import TakeOff
+        from olympe.messages.ardrone3.PilotingState import FlyingStateChanged
+
+        ev = self.drone(
+            TakeOff(_no_expect=True)
+            & FlyingStateChanged(state="hovering", _timeout=timeout, _policy="check_wait")
+        ).wait()
+        return bool(ev.success())
+
+    def set_gimbal(self, pitch_deg: float, timeout: float) -> bool:
+        from olympe.messages import gimbal
+
+        ev = self.drone(
+            gimbal.set_target(
+                gimbal_id=0,
+                control_mode="position",
+                yaw_frame_of_reference="none",
+                yaw=0.0,
+                pitch_frame_of_reference="absolute",
+                pitch=-abs(float(pitch_deg)),  # Olympe: negative pitch looks down
+                roll_frame_of_reference="none",
+                roll=0.0,
+                _timeout=timeout,
+            )
+        ).wait()
+        return bool(ev.success())
+
+    def piloting(self, roll: int, pitch: int, yaw: int, gaz: int, duration: float) -> None:
+        # non-blocking: Olympe re-sends the PCMD every 25 ms and hovers once `duration` is over
+        self.drone.piloting(int(roll), int(pitch), int(yaw), int(gaz), float(duration))
+
+    def hover(self) -> None:
+        self.drone.piloting(0, 0, 0, 0, 0.0)
+
+    def land(self, timeout: float) -> bool:
+        from olympe.messages.ardrone3.Piloting import Landing
+        from olympe.messages.ardrone3.PilotingState import FlyingStateChanged
+
+        ev = self.drone(Landing() >> FlyingStateChanged(state="landed", _timeout=timeout)).wait()
+        return bool(ev.success())
+
+    def telemetry(self) -> dict[str, Any]:
+        from olympe.messages.ardrone3.PilotingState import (
+            AltitudeChanged,
+            AttitudeChanged,
+            FlyingStateChanged,
+            SpeedChanged,
+        )
+        from olympe.messages.common.CommonState import BatteryStateChanged
+
+        out: dict[str, Any] = {}
+        for msg, fields in (
+            (SpeedChanged, {"speedX": "speed_x", "speedY": "speed_y", "speedZ": "speed_z"}),
+            (AttitudeChanged, {"roll": "roll", "pitch": "pitch", "yaw": "yaw_ned"}),
+            (AltitudeChanged, {"altitude": "altitude"}),
+            (BatteryStateChanged, {"percent": "battery"}),
+        ):
+            try:
+                st = self.drone.get_state(msg)
+            except Exception:  # noqa: BLE001 - not received yet
+                continue
+            out.update({ours: float(st[theirs]) for theirs, ours in fields.items()})
+        try:
+            out["flying_state"] = _enum_name(self.drone.get_state(FlyingStateChanged)["state"])
+        except Exception:  # noqa: BLE001 - not received yet
+            pass
+        return out
+
+    def close(self) -> None:
+        try:
+            if self._streaming:
+                streaming = getattr(self.drone, "streaming", None)
+                (streaming.stop if streaming is not None else self.drone.stop_video_streaming)()
+            self.drone.stop_piloting()
+        finally:
+            self.drone.disconnect()
+
+
+# ---- frames, odometry, recording -------------------------------------------------------------
+
+
+class FrameSlot:
+    """The newest video frame (written by the stream thread, read by the loop); older ones drop."""
+
+    def __init__(self) -> None:
+        self._cv = threading.Condition()
+        self.seq = 0
+        self.frame: tuple[int, float, np.ndarray, str] | None = None
+        self.last_t: float | None = None
+
+    def put(self, yuv: np.ndarray, fmt: str, t: float) -> None:
+        with self._cv:
+            self.seq += 1
+            self.frame = (self.seq, t, yuv, fmt)
+            self.last_t = t
+            self._cv.notify_all()
+
+    def newer(self, seq: int) -> tuple[int, float, np.ndarray, str] | None:
+        with self._cv:
+            f = self.frame
+            return f if f is not None and f[0] > seq else None
+
+    def wait(self, seq: int, timeout: float) -> None:
+        with self._cv:
+            if self.frame is None or self.frame[0] <= seq:
+                self._cv.wait(timeout)
+
+
+class Odometry:
+    """Dead-reckoned pose from the drone's NED speeds (x north, y west, z up; relative to start).
+
+    A real drone has no pose relative to the car: this gives the loop's x, y, yaw and the flown
+    distance (paper Table 3) from telemetry; z is the reported altitude.
+    """
+
+    def __init__(self) -> None:
+        self.x = self.y = self.distance = 0.0
+        self.z = self.yaw = math.nan
+        self._t: float | None = None
+
+    def update(self, tel: Mapping[str, Any], t: float) -> None:
+        vx, vy = float(tel.get("speed_x", 0.0)), -float(tel.get("speed_y", 0.0))
+        if self._t is not None and t > self._t:
+            dt = t - self._t
+            self.x += vx * dt
+            self.y += vy * dt
+            self.distance += math.hypot(vx, vy) * dt
+        self._t = t
+        self.z = float(tel.get("altitude", math.nan))
+        self.yaw = -float(tel["yaw_ned"]) if "yaw_ned" in tel else math.nan  # CCW, z up
+
+    def state(self) -> dict[str, float]:
+        return {"x": self.x, "y": self.y, "z": self.z, "yaw": self.yaw, "distance": self.distance}
+
+
+TELEMETRY_COLS = (
+    "speed_x",
+    "speed_y",
+    "speed_z",
+    "roll",
+    "pitch",
+    "yaw_ned",
+    "altitude",
+    "battery",
+)
+
+
+class RunRecorder:
+    """One real flight as a run folder (frames, telemetry, commands) in the shared run format.
+
+    Written under a temporary name in ``<root>/runs`` and renamed when the flight ends, whatever
+    ended it (an interrupted flight's frames are still good data); an empty run leaves nothing.
+    """
+
+    def __init__(
+        self, root: Path, name: str, image_format: str = "jpg", jpeg_quality: int = 95
+    ) -> None:
+        from nser.data.runs import RunWriter
+
+        self.final = Path(root) / "runs" / name
+        self.final.parent.mkdir(parents=True, exist_ok=True)
+        if self.final.exists():
+            raise ConfigError(
+                f"backend.record: the run folder {self.final} already exists; choose another backend.record.name."
+            )
+        self.tmp = Path(tempfile.mkdtemp(prefix=f".tmp-{name}-", dir=self.final.parent))
+        self.writer = RunWriter(self.tmp, image_format, jpeg_quality, ground_truth=False)
+        self.name = name
+        self.done = False
+
+    def add(self, rgb: np.ndarray, row: Mapping[str, Any]) -> None:
+        self.writer.add(rgb, None, row)
+
+    def finish(self, meta: Mapping[str, Any]) -> Path | None:
+        if self.done:
+            return self.final if self.final.exists() else None
+        self.done = True
+        if not self.writer.rows:
+            shutil.rmtree(self.tmp, ignore_errors=True)
+            log.warning("recording %s: no frame was recorded, nothing written", self.name)
+            return None
+        self.writer.finish({"name": self.name, **meta})
+        os.replace(self.tmp, self.final)
+        log.info("recorded %d frames → %s", len(self.writer.rows), self.final)
+        return self.final
+
+
+# ---- the backend -----------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class OlympeConfig:
+    address: str = REAL_ADDRESS
+    dry_run: bool = False
+    record_only: bool = False
+    confirm: bool = True
+    connect_retries: int = 3
+    land_timeout_s: float = 15.0
+    gimbal_timeout_s: float = 5.0
+    gimbal_settle_s: float = 2.0
+    first_frame_timeout_s: float = 10.0
+    record: bool = False
+    record_root: str = "data/real"
+    record_name: str | None = None
+    image_format: str = "jpg"
+    jpeg_quality: int = 95
+
+    @classmethod
+    def from_cfg(cls, b: Mapping[str, Any]) -> OlympeConfig:
+        """From ``backend`` (conf/backend/olympe.yaml); a bad value names its key."""
+        rec = dict(b.get("record") or {})
+
+        def num(key: str, value: Any, lo: float = 0.0) -> float:
+            try:
+                v = float(value)
+            except (TypeError, ValueError):
+                v = math.nan
+            if not (math.isfinite(v) and v >= lo):
+                raise ConfigError(f"backend.{key}={value!r} must be a finite number >= {lo}.")
+            return v
+
+        fmt = str(rec.get("image_format", "jpg"))
+        if fmt not in ("jpg", "png"):
+            raise ConfigError(f"backend.record.image_format={fmt!r} must be jpg or png.")
+        address = b.get("address")
+        if not address or not isinstance(address, str):
+            raise ConfigError(
+                f"backend.address={address!r} must be the drone's IP address ({REAL_ADDRESS} for a real Anafi, {SPHINX_ADDRESS} for Parrot Sphinx)."
+            )
+        record_only = bool(b.get("record_only", False))
+        return cls(
+            address=address,
+            dry_run=bool(b.get("dry_run", False)) or record_only,
+            record_only=record_only,
+            confirm=bool(b.get("confirm", True)),
+            connect_retries=int(num("connect_retries", b.get("connect_retries", 3), 1)),
+            land_timeout_s=num("land_timeout_s", b.get("land_timeout_s", 15.0)),
+            gimbal_timeout_s=num("gimbal_timeout_s", b.get("gimbal_timeout_s", 5.0)),
+            gimbal_settle_s=num("gimbal_settle_s", b.get("gimbal_settle_s", 2.0)),
+            first_frame_timeout_s=num(
+                "first_frame_timeout_s", b.get("first_frame_timeout_s", 10.0)
+            ),
+            record=bool(rec.get("enabled", False)) or record_only,
+            record_root=str(rec.get("root", "data/real")),
+            record_name=rec.get("name") or None,
+            image_format=fmt,
+            jpeg_quality=int(num("record.jpeg_quality", rec.get("jpeg_quality", 95), 1)),
+        )
+
+
+class OlympeBackend:
+    """A real Anafi (or a Sphinx drone) under the flight loop, on the wall clock.
+
+    ``now`` and ``sleep`` default to the monotonic wall clock (tests pass a virtual clock);
+    ``ask`` prompts the operator before take-off (``input`` on a terminal). The link's frame
+    callback runs on Olympe's video thread: it only stores the newest frame.
+    """
+
+    clock = "wall"  # the Backend protocol's attribute: real flights run on the wall clock
+
+    def __init__(
+        self,
+        link: DroneLink,
+        intr: Intrinsics,
+        cfg: OlympeConfig,
+        safety: SafetyConfig,
+        *,
+        altitude: float = 1.1,
+        now: Callable[[], float] = time.monotonic,
+        sleep: Callable[[float], None] | None = None,
+        ask: Callable[[str], str] | None = None,
+        info: Mapping[str, Any] | None = None,
+    ) -> None:
+        self.link, self.intr, self.cfg, self.safety_cfg = link, intr, cfg, safety
+        self.altitude = float(altitude)
+        self.now = now
+        self._sleep = sleep  # None: real time (waits wake up on a new frame)
+        self.ask = ask
+        self.info = dict(info or {})
+        self.slot = FrameSlot()
+        self.safety = Safety(safety)
+        self.odo = Odometry()
+        self.recorder: RunRecorder | None = None
+        self.connected = False
+        self.flight_open = False
+        self.poll_s = 0.01
+        self.t0 = 0.0
+        self.pose = ""
+        self.seed = 0
+        self.gimbal_deg = 45.0
+        self.tel: dict[str, Any] = {}
+        self._seq = 0
+        self._last_obs = None  # clock time of the last processed frame
+        self._sent = np.zeros(3, dtype=np.int64)
+        self.frames = 0
+        self.overruns = 0
+        self.sent_count = 0
+        self.last_recording: Path | None = None
+
+    # ---- construction from the job config ----------------------------------------------------
+    @classmethod
+    def from_config(cls, cfg: Mapping[str, Any], link: DroneLink | None = None, **kw: Any):
+        """``cfg`` is the whole job config (plain dict). Without ``link``, Olympe is required."""
+        b = cfg["backend"]
+        oc = OlympeConfig.from_cfg(b)
+        sc = SafetyConfig.from_cfg(
+            b.get("safety") or {}, dry_run=oc.dry_run, watch_target=not oc.record_only
+        )
+        if link is None:
+            link = OlympeLink(oc.address, oc.connect_retries)  # raises the install hint
+        ctrl = str(cfg.get("controller", {}).get("name", "teacher"))
+        if ctrl == "teacher" and str(cfg.get("perception", {}).get("name")) == "oracle":
+            raise ConfigError(
+                "perception=oracle reads the twin's ground truth, which a real drone does not have; "
+                "with backend=olympe use perception=learned (perception.yolo_weights=... "
+                "perception.splitter_checkpoint=...) or controller=student ckpt=...."
+            )
+        workers = int(cfg.get("eval", {}).get("workers", 1) or 1)
+        if workers > 1:
+            raise ConfigError(
+                f"eval.workers={workers}: backend=olympe flies one drone, so evaluate with eval.workers=1."
+            )
+        cam = cfg["camera"]
+        intr = Intrinsics.from_hfov(
+            int(cam["width"]), int(cam["height"]), float(cam.get("hfov_deg", 69.0))
+        )
+        info = {
+            "controller": ctrl,
+            "perception": str(cfg.get("perception", {}).get("name")),
+        }
+        altitude = float(cfg.get("drone", {}).get("altitude", 1.1))
+        return cls(link, intr, oc, sc, altitude=altitude, info=info, **kw)
+
+    # ---- timing ------------------------------------------------------------------------------
+    def _wait(self, seconds: float) -> None:
+        if self._sleep is not None:
+            self._sleep(seconds)
+        else:
+            self.slot.wait(self._seq, seconds)
+
+    def _pause(self, seconds: float) -> None:
+        if seconds <= 0:
+            return
+        (self._sleep or time.sleep)(seconds)
+
+    def _on_frame(self, yuv: np.ndarray, fmt: str) -> None:
+        self.slot.put(yuv, fmt, self.now())
+
+    def _poll(self) -> float:
+        """Feed the supervisor the stream heartbeat and the clock; raise if it ended the flight."""
+        t = self.now()
+        if self.slot.last_t is not None:
+            self.safety.frame(self.slot.last_t)
+        self.safety.tick(t)
+        self.safety.check()
+        return t
+
+    # ---- Backend protocol --------------------------------------------------------------------
+    def start(self, pose: str, seed: int, gimbal_deg: float) -> None:
+        """Connect, stream, (confirm,) take off, tilt the gimbal; tracking starts on return."""
+        if pose == "goal":
+            raise ConfigError(
+                "backend=olympe cannot fly to the goal pose to capture goal features; give "
+                "goal.file=GOAL.json (or let the job capture them in the twin)."
+            )
+        self.pose, self.seed, self.gimbal_deg = str(pose), int(seed), float(gimbal_deg)
+        self.safety = Safety(self.safety_cfg)
+        self.odo = Odometry()
+        self._sent[:] = 0
+        self.frames = self.overruns = self.sent_count = 0
+        self.flight_open = True
+        try:
+            if not self.connected:
+                self.connected = True  # from the first try on, close() must disconnect
+                self.link.connect()
+                self.link.start_video(self._on_frame)
+            self._first_frame()
+            if self.cfg.confirm and not self.cfg.dry_run:
+                self._confirm()
+            t = self.now()
+            self.safety.start(t)
+            if not self.cfg.dry_run:
+                log.info("taking off")
+                ok = self.link.takeoff(self.safety_cfg.takeoff_timeout_s)
+                t = self._poll()
+                if not ok:
+                    self.safety.trigger("takeoff_timeout", t, "take-off not confirmed (hovering)")
+                    self.safety.check()
+                self.safety.airborne(t)
+            if not self.link.set_gimbal(self.gimbal_deg, self.cfg.gimbal_timeout_s):
+                log.warning("gimbal target −%.0f° not confirmed; flying on", self.gimbal_deg)
+            self._pause(self.cfg.gimbal_settle_s)
+            self.t0 = self._poll()
+            self.tel = self._telemetry(self.t0)
+            if self.cfg.record:
+                self.recorder = RunRecorder(
+                    Path(self.cfg.record_root),
+                    self._record_name(),
+                    self.cfg.image_format,
+                    self.cfg.jpeg_quality,
+                )
+            self._last_obs = None
+            log.info(
+                "tracking from %s (%s)",
+                self.pose,
+                "dry run: no piloting" if self.cfg.dry_run else "piloting",
+            )
+        except BaseException as exc:  # whatever failed after connecting: land, then re-raise
+            if isinstance(exc, KeyboardInterrupt | SystemExit):
+                self.safety.interrupt(self.now())
+            elif isinstance(exc, SafetyStop):
+                pass
+            else:
+                self.safety.error(f"{type(exc).__name__}: {exc}", self.now())
+            self.land()
+            raise
+
+    def _first_frame(self) -> None:
+        t_end = self.now() + self.cfg.first_frame_timeout_s
+        while self.slot.newer(0) is None:
+            if self.now() >= t_end:
+                raise NserError(
+                    f"no video frame from the drone at {self.cfg.address} within "
+                    f"backend.first_frame_timeout_s={self.cfg.first_frame_timeout_s} s."
+                )
+            self._wait(self.poll_s)
+
+    def _confirm(self) -> None:
+        ask = self.ask
+        if ask is None:
+            if not sys.stdin or not sys.stdin.isatty():
+                raise ConfigError(
+                    "backend.confirm=true asks for Enter before each take-off, but there is no "
+                    "terminal; set backend.confirm=false to take off without asking."
+                )
+            ask = input
+        ask(f"Place the drone at start pose '{self.pose}', facing the car; Enter to take off: ")
+
+    def _record_name(self) -> str:
+        if self.cfg.record_name:
+            return str(self.cfg.record_name)
+        return f"real_{datetime.now().strftime('%Y%m%d_%H%M%S')}_{self.pose}"
+
+    def _telemetry(self, t: float) -> dict[str, Any]:
+        try:
+            tel = dict(self.link.telemetry())
+        except Exception:  # noqa: BLE001 - telemetry is best effort, the video is what flies
+            log.debug("telemetry failed", exc_info=True)
+            tel = {}
+        self.odo.update(tel, t)
+        self.safety.flying_state(tel.get("flying_state"), t)
+        return tel
+
+    def observe(self, rgb: bool = True) -> Observation:
+        """The newest frame not yet processed (waits for one; a stall ends the flight)."""
+        while True:
+            t = self._poll()
+            f = self.slot.newer(self._seq)
+            if f is not None:
+                break
+            self._wait(self.poll_s)
+        seq, t_frame, yuv, fmt = f
+        self._seq = seq
+        bgr = yuv_to_bgr(yuv, fmt, self.intr.width, self.intr.height)
+        self.tel = self._telemetry(t)
+        self.safety.check()
+        self._last_obs = t
+        self.frames += 1
+        return Observation(
+            t=t_frame - self.t0,
+            rgb=cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB),
+            pose=self.state(),
+            extra={"telemetry": dict(self.tel), "frame_seq": seq},
+        )
+
+    def send(self, pcmd: np.ndarray, duration: float) -> None:
+        """Pilot with the clamped command (zeros while the target is lost; never in a dry run)."""
+        cmd = self.safety.command(pcmd)
+        if cmd is None:
+            self._sent[:] = 0
+            return
+        roll, pitch, yaw, gaz = pcmd_to_piloting(cmd, self.safety_cfg.bounds)
+        self.link.piloting(roll, pitch, yaw, gaz, float(duration))
+        self._sent[:] = (roll, pitch, yaw)
+        self.sent_count += 1
+
+    def report(self, obs: Observation, decision: Any, row: Mapping[str, Any], found: bool) -> None:
+        """Called by the loop for every processed frame: target watch and recording."""
+        t = self.now()
+        if self.recorder is not None and obs.rgb is not None:
+            self.recorder.add(obs.rgb, self._record_row(obs, row))
+        self.safety.target(bool(found), t)
+        self.safety.check()
+
+    def _record_row(self, obs: Observation, row: Mapping[str, Any]) -> dict[str, Any]:
+        keep = ("t", "x", "y", "z", "yaw", "distance", "cmd_roll", "cmd_pitch", "cmd_yaw", "valid")
+        r: dict[str, Any] = {k: row[k] for k in keep if k in row}
+        r["error_px"] = row.get("ctrl_error_px", math.nan)
+        r.update({k: v for k, v in row.items() if k.startswith(("kp_", "goal_"))})
+        r.update(
+            {f"sent_{a}": int(v) for a, v in zip(("roll", "pitch", "yaw"), self._sent, strict=True)}
+        )
+        r["safety_state"] = self.safety.state.value
+        tel = obs.extra.get("telemetry", {})
+        r.update({k: float(tel.get(k, math.nan)) for k in TELEMETRY_COLS})
+        r["flying_state"] = str(tel.get("flying_state", ""))
+        return r
+
+    def advance(self, dt: float) -> None:
+        """Sleep until the next processed frame is due (``dt`` after the last one was taken)."""
+        if self._last_obs is None:
+            return
+        remaining = self._last_obs + float(dt) - self.now()
+        if remaining > 0:
+            self._pause(remaining)
+        else:
+            self.overruns += 1  # processing was slower than the frame period: no sleep
+        self._poll()
+
+    def land(self, status: str | None = None) -> None:
+        """End the flight: hover, land (unless a dry run), finish the recording. Idempotent."""
+        if not self.flight_open:
+            return
+        t = self.now()
+        self.safety.finish(status or "aborted", t)
+        if self.safety.must_land:
+            ok = False
+            for attempt in (1, 2):  # a second Ctrl-C while landing must not stop the landing
+                try:
+                    self.link.hover()
+                    log.warning("landing (%s)", self.safety.reason)
+                    ok = bool(self.link.land(self.cfg.land_timeout_s))
+                    break
+                except KeyboardInterrupt:
+                    log.warning("Ctrl-C while landing: landing anyway (try %d)", attempt)
+                except Exception:  # noqa: BLE001 - retry once, then report ABORTED
+                    log.exception("landing command failed (try %d)", attempt)
+            self.safety.landed(ok, self.now())
+            if not ok:
+                log.error("landing NOT confirmed: check the drone now (take over by hand)")
+        else:
+            self.safety.landed(True, t)
+        self.flight_open = False
+        if self.recorder is not None:
+            self.last_recording = self.recorder.finish(self._meta())
+            self.recorder = None
+
+    def _meta(self) -> dict[str, Any]:
+        s = self.safety.summary()
+        return {
+            "split": "train",
+            "kind": "real_record" if self.cfg.record_only else "real",
+            "source": "sphinx" if self.cfg.address.startswith("10.202.") else "olympe",
+            "address": self.cfg.address,
+            "intrinsics": self.intr.to_dict(),
+            "K": self.intr.K,
+            "gimbal_deg": self.gimbal_deg,
+            "altitude": self.altitude,
+            "start_pose_name": self.pose,
+            "seed": self.seed,
+            "status": s["reason"],
+            "safety": s,
+            "dry_run": self.cfg.dry_run,
+            "record_only": self.cfg.record_only,
+            "commands_sent": self.sent_count,
+            "frame_overruns": self.overruns,
+            "recorded_at": datetime.now().isoformat(timespec="seconds"),
+            **self.info,
+        }
+
+    def state(self) -> dict[str, float]:
+        return self.odo.state()
+
+    def close(self) -> None:
+        """Land if a flight is still open (the job's last line of defence), then disconnect."""
+        try:
+            self.land("aborted")
+        finally:
+            if self.connected:
+                self.connected = False
+                try:
+                    self.link.close()
+                except Exception:  # noqa: BLE001 - already landed; a failed disconnect is no crash
+                    log.exception("disconnecting from the drone failed")

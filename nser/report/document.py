@@ -1,0 +1,198 @@
+"""The pipeline's report: one markdown page and one self-contained HTML page (images inline).
+
+Sections: the stages (status, time, folder), perception quality, paper Table 3 (teacher vs
+student per pose), the shifted domain (zero-shot vs fine-tuned), paper Table 4 (latencies), the
+command-bounds table (paper Table 1 of the labels), the plots, and the configuration.
+"""
+
+from __future__ import annotations
+
+import base64
+import html
+import os
+import re
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+from nser.core.io import read_json
+from nser.report.tables import status_table, table3, table4
+
+
+def _fmt(x: Any, nd: int = 3) -> str:
+    return "–" if x is None else f"{x:.{nd}f}" if isinstance(x, float) else str(x)
+
+
+def _read(folder: Path, name: str) -> Any:
+    f = folder / name
+    return read_json(f) if f.is_file() else None
+
+
+def _perception(outputs: Mapping[str, Mapping[str, Any]]) -> list[str]:
+    lines = []
+    y = outputs.get("train_yolo")
+    if y and y.get("held_out"):
+        h = y["held_out"]
+        lines.append(
+            f"- YOLO11n-seg, held-out twin frames ({h.get('frames')}): car-mask IoU "
+            f"**{_fmt(h.get('mask_iou'))}** at the 0.75 gate (on detected frames "
+            f"{_fmt(h.get('mask_iou_detected'))}), detection rate {_fmt(h.get('detection_rate'))}."
+        )
+    s = outputs.get("train_splitter")
+    if s and s.get("held_out"):
+        h = s["held_out"]
+        lines.append(
+            f"- Mask splitter, held-out twin frames: per-part IoU front "
+            f"**{_fmt(h.get('iou_front'))}**, back **{_fmt(h.get('iou_back'))}**."
+        )
+    st = outputs.get("train_student")
+    if st and st.get("metrics"):
+        m = st["metrics"]
+        lines.append(
+            f"- Student (validation runs): MAE {_fmt(m.get('val/mae_pcmd'), 2)} PCMD % "
+            f"(roll {_fmt(m.get('val/mae_pcmd_roll'), 2)}, pitch {_fmt(m.get('val/mae_pcmd_pitch'), 2)}, "
+            f"yaw {_fmt(m.get('val/mae_pcmd_yaw'), 2)}) after {st.get('epochs')} epochs."
+        )
+    return lines
+
+
+def _docs(outputs, names: list[tuple[str, str]]) -> tuple[list[dict], list[str]]:
+    docs, labels = [], []
+    for stage, label in names:
+        o = outputs.get(stage)
+        doc = _read(Path(o["dir"]), "metrics.json") if o else None
+        if doc:
+            docs.append(doc)
+            labels.append(label)
+    return docs, labels
+
+
+def build_markdown(
+    outputs: Mapping[str, Mapping[str, Any]],
+    stages: list[dict[str, Any]],
+    meta: Mapping[str, Any],
+    config_yaml: str,
+    report_dir: Path,
+) -> tuple[str, list[Path]]:
+    """The report text and the images it links (paths relative to ``report_dir``)."""
+    md: list[str] = [f"# nser pipeline report — {meta['name']}", ""]
+    md += [
+        f"Machine: {meta['machine'].get('cpu')} ({meta['machine'].get('cpu_count')} cores), "
+        f"{meta['device']}; git {meta.get('git_commit') or 'unknown'}; preset `{meta['preset']}`; "
+        f"finished {meta['finished']}; total stage time {meta['total_min']:.1f} min "
+        f"(this invocation {meta['run_min']:.1f} min).",
+        "",
+        "## Stages",
+        "",
+        "| # | Stage | Status | Time (min) | Folder | What |",
+        "| --- | --- | --- | --- | --- | --- |",
+    ]
+    for i, s in enumerate(stages, 1):
+        md.append(
+            f"| {i} | {s['name']} | {s['status']} | {s['minutes']:.1f} | `{s['dir']}` | {s['what']} |"
+        )
+    lines = _perception(outputs)
+    if lines:
+        md += ["", "## Perception and distillation", "", *lines]
+    images: list[Path] = []
+    docs, labels = _docs(
+        outputs,
+        [
+            ("eval_teacher_oracle", "NSER-IBVS teacher (oracle perception)"),
+            ("eval_teacher_learned", "NSER-IBVS teacher (YOLO + splitter)"),
+            ("eval_student", "Student"),
+        ],
+    )
+    if docs:
+        md += ["", "## Closed loop in the twin (paper Table 3 layout)", "", table3(docs, labels)]
+        md += ["Flight statuses:", "", status_table(docs, labels)]
+    sdocs, slabels = _docs(
+        outputs,
+        [
+            ("eval_shifted_zero_shot", "Student zero-shot (sim only)"),
+            ("eval_shifted_finetuned", "Student fine-tuned on the shifted domain"),
+        ],
+    )
+    if sdocs:
+        md += [
+            "",
+            "## Shifted domain (`sim=twin_shifted`, the stand-in for real flights)",
+            "",
+            "Not real data: the twin with another carpet and lighting, sensor noise, blur, a colour "
+            "cast and lens distortion.",
+            "",
+            table3(sdocs, slabels),
+        ]
+        for d, label in zip(sdocs, slabels, strict=True):
+            m = d["mean"]
+            md.append(
+                f"- {label}: success {100 * m['success_rate']:.0f} %, error {_fmt(m['error_px'], 1)} px."
+            )
+    b = outputs.get("benchmark")
+    bench = _read(Path(b["dir"]), "benchmark.json") if b else None
+    if bench:
+        md += ["", "## Latency (paper Table 4 protocol)", "", table4(bench)]
+        md.append(
+            f"{bench['trials']} timed passes over {len(bench['frames'])} frames at "
+            f"{bench['resolution'][0]}×{bench['resolution'][1]} after {bench['warmup_passes']} "
+            f"warm-up passes; device: {bench['device']}."
+        )
+    lab = outputs.get("label")
+    if lab and (Path(lab["dir"]) / "bounds.md").is_file():
+        md += ["", "## Command bounds of the teacher labels (paper Table 1)", ""]
+        md.append((Path(lab["dir"]) / "bounds.md").read_text().strip())
+    plots = []
+    for stage in (
+        "goal",
+        "eval_teacher_oracle",
+        "eval_teacher_learned",
+        "eval_student",
+        "eval_shifted_zero_shot",
+        "eval_shifted_finetuned",
+    ):
+        o = outputs.get(stage)
+        if not o:
+            continue
+        for name in ("goal.png", "trajectories.png", "evolution.png"):
+            f = Path(o["dir"]) / name
+            if f.is_file() and not (stage != "goal" and name == "goal.png"):
+                plots.append((stage, f))
+    if plots:
+        md += ["", "## Plots", ""]
+        for stage, f in plots:
+            rel = os.path.relpath(f, report_dir)
+            md += [f"### {stage}: {f.stem}", "", f"![{stage} {f.stem}]({rel})", ""]
+            images.append(f)
+    md += ["", "## Configuration", "", "```yaml", config_yaml.strip(), "```", ""]
+    md += ["Stage commands:", "", "```bash"]
+    md += [s["command"] for s in stages]
+    md += ["```", ""]
+    return "\n".join(md) + "\n", images
+
+
+_IMG = re.compile(r'<img alt="([^"]*)" src="([^"]+)"\s*/?>')
+
+
+def to_html(markdown_text: str, title: str, base_dir: Path) -> str:
+    """Self-contained HTML: the markdown rendered, PNG images inlined as data URIs."""
+    import markdown
+
+    body = markdown.markdown(markdown_text, extensions=["tables", "fenced_code"])
+
+    def inline(m: re.Match) -> str:
+        p = Path(base_dir) / html.unescape(m.group(2))
+        if not p.is_file():
+            return m.group(0)
+        data = base64.b64encode(p.read_bytes()).decode()
+        return f'<img alt="{m.group(1)}" src="data:image/png;base64,{data}" />'
+
+    body = _IMG.sub(inline, body)
+    style = (
+        "body{font-family:sans-serif;max-width:1100px;margin:2em auto;padding:0 1em}"
+        "table{border-collapse:collapse;margin:1em 0}td,th{border:1px solid #ccc;padding:3px 8px}"
+        "img{max-width:100%}code,pre{background:#f4f4f4}pre{padding:1em;overflow:auto}"
+    )
+    return (
+        f"<!doctype html><html><head><meta charset='utf-8'><title>{html.escape(title)}</title>"
+        f"<style>{style}</style></head><body>{body}</body></html>\n"
+    )

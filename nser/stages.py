@@ -1,0 +1,236 @@
+"""The stages of the main pipeline (``python -m nser.pipeline``) and how they are cached.
+
+Each stage is one of the project's jobs run as a subprocess — exactly the command a user would
+type — with overrides built from the outputs of the stages it needs. A stage's folder is
+``<root>/<stage>-<hash>``, the hash covering its job and every override (upstream folders are
+overrides, so a changed upstream changes every stage downstream). A stage whose folder holds a
+``summary.json`` with status ``ok`` is cached; an interrupted one is re-run into the same folder,
+where the job resumes (generation, labelling and evaluation skip finished runs and flights;
+training continues from ``last.ckpt``).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import subprocess
+import sys
+import time
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from nser.core.errors import ConfigError, NserError
+from nser.core.io import read_json
+
+Outputs = Mapping[str, Mapping[str, Any]]  # stage name → its summary.json (plus "dir")
+
+
+@dataclass(frozen=True)
+class Stage:
+    """One step: ``job`` (``python -m nser.<job>``) with ``args(outputs)`` as overrides."""
+
+    name: str
+    job: str
+    needs: tuple[str, ...]
+    args: Callable[[Outputs], list[str]]
+    what: str
+
+
+def _dir(o: Outputs, stage: str) -> str:
+    return str(o[stage]["dir"])
+
+
+def _best(o: Outputs, stage: str) -> str:
+    return str(o[stage]["best_checkpoint"])
+
+
+def _eval_student(o: Outputs, student: str, sim: str) -> list[str]:
+    return [f"sim={sim}", "controller=student", f"ckpt={_best(o, student)}"]
+
+
+STAGES: tuple[Stage, ...] = (
+    Stage(
+        "generate", "generate", (), lambda o: [], "perception data: twin runs with masks and parts"
+    ),
+    Stage(
+        "train_yolo",
+        "train",
+        ("generate",),
+        lambda o: ["experiment=yolo_sim", f"data.root={_dir(o, 'generate')}"],
+        "YOLO11n-seg on the twin's YOLO-seg export",
+    ),
+    Stage(
+        "train_splitter",
+        "train",
+        ("generate",),
+        lambda o: ["experiment=splitter_sim", f"data.root={_dir(o, 'generate')}"],
+        "the mask splitter on the twin's part maps",
+    ),
+    Stage(
+        "goal",
+        "fly",
+        (),
+        lambda o: ["fly.capture_only=true"],
+        "goal features: keypoints seen from the goal pose (goal.json)",
+    ),
+    Stage(
+        "teacher_flights",
+        "generate",
+        (),
+        lambda o: ["controller=teacher"],
+        "teacher flights from the 8 poses: frames + the teacher's commands",
+    ),
+    Stage(
+        "label",
+        "label",
+        ("teacher_flights", "goal"),
+        lambda o: [
+            f"label.source={_dir(o, 'teacher_flights')}",
+            f"goal.file={_dir(o, 'goal')}/goal.json",
+        ],
+        "teacher labels and the command-bounds table",
+    ),
+    Stage(
+        "train_student",
+        "train",
+        ("label",),
+        lambda o: [
+            "experiment=student_pretrain_sim",
+            f"data.labels=[{_dir(o, 'label')}/labels.csv]",
+        ],
+        "the student pretrained on teacher labels (sim)",
+    ),
+    Stage(
+        "shifted_flights",
+        "generate",
+        (),
+        lambda o: ["controller=teacher", "sim=twin_shifted"],
+        "teacher flights in the shifted twin (the stand-in for real flights)",
+    ),
+    Stage(
+        "label_shifted",
+        "label",
+        ("shifted_flights",),
+        lambda o: ["sim=twin_shifted", f"label.source={_dir(o, 'shifted_flights')}"],
+        "teacher labels of the shifted flights",
+    ),
+    Stage(
+        "finetune",
+        "train",
+        ("train_student", "label_shifted"),
+        lambda o: [
+            "experiment=student_finetune_real",
+            f"data.labels=[{_dir(o, 'label_shifted')}/labels.csv]",
+            f"init_checkpoint={_best(o, 'train_student')}",
+        ],
+        "the student fine-tuned on the shifted domain",
+    ),
+    Stage(
+        "eval_teacher_oracle",
+        "evaluate",
+        ("goal",),
+        lambda o: [f"goal.file={_dir(o, 'goal')}/goal.json"],
+        "8-pose suite: the teacher on exact perception",
+    ),
+    Stage(
+        "eval_teacher_learned",
+        "evaluate",
+        ("train_yolo", "train_splitter"),
+        lambda o: [
+            "perception=learned",
+            f"perception.yolo_weights={o['train_yolo']['weights']}",
+            f"perception.splitter_checkpoint={_best(o, 'train_splitter')}",
+            f"perception.imgsz={o['train_yolo'].get('imgsz', 320)}",
+        ],
+        "8-pose suite: the paper's teacher (YOLO + splitter + IBVS)",
+    ),
+    Stage(
+        "eval_student",
+        "evaluate",
+        ("train_student",),
+        lambda o: _eval_student(o, "train_student", "twin"),
+        "8-pose suite: the student (sim)",
+    ),
+    Stage(
+        "eval_shifted_zero_shot",
+        "evaluate",
+        ("train_student",),
+        lambda o: _eval_student(o, "train_student", "twin_shifted"),
+        "8-pose suite in the shifted twin: the sim student, zero-shot",
+    ),
+    Stage(
+        "eval_shifted_finetuned",
+        "evaluate",
+        ("finetune",),
+        lambda o: _eval_student(o, "finetune", "twin_shifted"),
+        "8-pose suite in the shifted twin: the fine-tuned student",
+    ),
+    Stage(
+        "benchmark",
+        "benchmark",
+        ("train_yolo", "train_splitter", "train_student"),
+        lambda o: [
+            f"benchmark.weights.yolo={o['train_yolo']['weights']}",
+            f"benchmark.weights.yolo_imgsz={o['train_yolo'].get('imgsz', 320)}",
+            f"benchmark.weights.splitter={_best(o, 'train_splitter')}",
+            f"benchmark.weights.{o['train_student'].get('arch', 'student')}={_best(o, 'train_student')}",
+        ],
+        "latency of the teacher paths and the students (paper Table 4)",
+    ),
+)
+STAGE_NAMES = tuple(s.name for s in STAGES)
+BY_NAME = {s.name: s for s in STAGES}
+
+
+def closure(selected: Sequence[str]) -> list[str]:
+    """The selected stages and everything they need, in pipeline order."""
+    for name in selected:
+        if name not in BY_NAME:
+            raise ConfigError(
+                f"pipeline.stages has an unknown stage {name!r}; stages: {', '.join(STAGE_NAMES)}."
+            )
+    want: set[str] = set()
+    todo = list(selected)
+    while todo:
+        n = todo.pop()
+        if n not in want:
+            want.add(n)
+            todo.extend(BY_NAME[n].needs)
+    return [n for n in STAGE_NAMES if n in want]
+
+
+def stage_hash(job: str, args: Sequence[str]) -> str:
+    text = json.dumps({"job": job, "args": list(args)}, sort_keys=True)
+    return hashlib.sha256(text.encode()).hexdigest()[:10]
+
+
+def completed(folder: Path) -> dict[str, Any] | None:
+    """The stage's summary if it finished well, else None."""
+    f = folder / "summary.json"
+    if not f.is_file():
+        return None
+    try:
+        s = read_json(f)
+    except (OSError, ValueError):
+        return None
+    return s if isinstance(s, dict) and s.get("status") == "ok" else None
+
+
+def run_job(
+    job: str, args: Sequence[str], folder: Path, env: Mapping[str, str] | None = None
+) -> float:
+    """``python -m nser.<job> args hydra.run.dir=folder``; its output goes to this terminal."""
+    cmd = [sys.executable, "-m", f"nser.{job}", *args, f"hydra.run.dir={folder}"]
+    t0 = time.perf_counter()
+    rc = subprocess.call(cmd, env={**os.environ, **(env or {})})
+    if rc != 0:
+        raise NserError(
+            f"pipeline stage folder {folder} failed (exit status {rc}) running:\n  "
+            + " ".join(cmd)
+            + f"\nIts log is {folder}/job.log; fix the cause and run the pipeline again "
+            "(finished stages are cached, this one resumes)."
+        )
+    return time.perf_counter() - t0

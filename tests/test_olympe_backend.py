@@ -1,0 +1,791 @@
+"""The Olympe backend without Olympe: frame conversion, command mapping, the safety state machine,
+wall-clock pacing, full flights against scripted drone doubles (one flown in the twin), recording
+in the shared run format, and the clear error when Olympe is missing. No network, no drone."""
+
+from __future__ import annotations
+
+import inspect
+import math
+import subprocess
+import sys
+import threading
+import time
+
+import cv2
+import numpy as np
+import pandas as pd
+import pytest
+from conftest import ROOT, load_conf
+
+from nser.core.errors import ConfigError
+from nser.data.runs import check_run, read_table
+from nser.flight.backends import TwinBackend
+from nser.flight.controllers import Decision, TeacherController
+from nser.flight.goal import capture_goal
+from nser.flight.loop import fly
+from nser.flight.olympe_backend import (
+    DRONE_ENV_HINT,
+    OlympeBackend,
+    OlympeConfig,
+    pcmd_to_piloting,
+    yuv_to_bgr,
+)
+from nser.flight.safety import Safety, SafetyConfig, SafetyStop, State, clamp_pcmd
+from nser.geometry.camera import Intrinsics
+from nser.ibvs.commands import CommandConfig, to_pcmd
+from nser.perception.base import Observation
+from nser.perception.oracle import OraclePerception
+from nser.sim.drone import DroneParams, DroneState, KinematicDrone
+from nser.sim.poses import start_pose
+
+FLIGHT = {
+    "gimbal_deg": 45,
+    "frame_period_s": 1 / 15,
+    "command_duration_s": 0.15,
+    "termination": {"timeout_s": 75, "lost_timeout_s": 10},
+}
+
+
+# ---- doubles ---------------------------------------------------------------------------------
+
+
+class VClock:
+    """Virtual monotonic time: ``sleep`` advances it and lets the drone double stream frames."""
+
+    def __init__(self, t: float = 100.0) -> None:
+        self.t = t
+        self.listeners: list = []
+
+    def now(self) -> float:
+        return self.t
+
+    def sleep(self, dt: float) -> None:
+        end = self.t + max(0.0, float(dt))
+        while self.t < end - 1e-12:
+            self.t = min(end, self.t + 1 / 120)
+            for f in self.listeners:
+                f(self.t)
+
+
+def i420(rgb: np.ndarray) -> np.ndarray:
+    return cv2.cvtColor(rgb, cv2.COLOR_RGB2YUV_I420)
+
+
+def nv12_of(i420_frame: np.ndarray, w: int, h: int) -> np.ndarray:
+    """NV12 (Y plane, then interleaved U/V) with the same planes as an I420 frame."""
+    y = i420_frame[:h]
+    u = i420_frame[h : h + h // 4].reshape(-1)
+    v = i420_frame[h + h // 4 :].reshape(-1)
+    uv = np.empty(u.size * 2, np.uint8)
+    uv[0::2], uv[1::2] = u, v
+    return np.vstack([y, uv.reshape(h // 2, w)])
+
+
+class ScriptedLink:
+    """A drone double with the OlympeLink methods: streams synthetic frames on a virtual clock
+    and records every call. ``stall_at`` stops the stream; ``flying`` can be scripted."""
+
+    def __init__(self, clock: VClock, w: int = 320, h: int = 180, fps: float = 30.0) -> None:
+        self.clock, self.w, self.h, self.fps = clock, w, h, fps
+        self.calls: list[tuple] = []
+        self.on_frame = None
+        self.next_frame_t = None
+        self.stall_at: float | None = None
+        self.takeoff_ok = True
+        self.flying_state = "landed"
+        self.land_after: float | None = None  # the drone lands by itself at this time
+        self.frames_sent = 0
+        self.fmt = "I420"
+        clock.listeners.append(self.tick)
+
+    # DroneLink
+    def connect(self) -> None:
+        self.calls.append(("connect",))
+
+    def start_video(self, on_frame) -> None:
+        self.calls.append(("start_video",))
+        self.on_frame = on_frame
+        self.next_frame_t = self.clock.t
+
+    def takeoff(self, timeout: float) -> bool:
+        self.calls.append(("takeoff",))
+        self.clock.sleep(1.0)
+        if self.takeoff_ok:
+            self.flying_state = "hovering"
+        return self.takeoff_ok
+
+    def set_gimbal(self, pitch_deg: float, timeout: float) -> bool:
+        self.calls.append(("gimbal", pitch_deg))
+        return True
+
+    def piloting(self, roll, pitch, yaw, gaz, duration) -> None:
+        self.calls.append(("piloting", roll, pitch, yaw, gaz, duration))
+
+    def hover(self) -> None:
+        self.calls.append(("hover",))
+
+    def land(self, timeout: float) -> bool:
+        self.calls.append(("land",))
+        self.flying_state = "landed"
+        return True
+
+    def telemetry(self) -> dict:
+        return {
+            "speed_x": 0.0,
+            "speed_y": 0.0,
+            "speed_z": 0.0,
+            "roll": 0.0,
+            "pitch": 0.0,
+            "yaw_ned": 0.0,
+            "altitude": 1.1,
+            "battery": 90.0,
+            "flying_state": self.flying_state,
+        }
+
+    def close(self) -> None:
+        self.calls.append(("close",))
+
+    # streaming
+    def image(self, t: float) -> np.ndarray:
+        img = np.full((self.h, self.w, 3), 90, np.uint8)
+        cv2.rectangle(
+            img, (self.w // 3, self.h // 3), (self.w // 2, self.h // 2), (200, 30, 30), -1
+        )
+        return img
+
+    def tick(self, t: float) -> None:
+        if self.land_after is not None and t >= self.land_after:
+            self.flying_state = "landed"
+        if self.on_frame is None or (self.stall_at is not None and t >= self.stall_at):
+            return
+        while self.next_frame_t <= t + 1e-9:
+            yuv = i420(self.image(self.next_frame_t))
+            if self.fmt == "NV12":
+                yuv = nv12_of(yuv, self.w, self.h)
+            self.frames_sent += 1
+            self.on_frame(yuv, self.fmt)
+            self.next_frame_t += 1.0 / self.fps
+
+    def names(self) -> list[str]:
+        return [c[0] for c in self.calls]
+
+    def pilots(self) -> np.ndarray:
+        return np.array([c[1:5] for c in self.calls if c[0] == "piloting"]).reshape(-1, 4)
+
+
+class ScriptedController:
+    """Decides from the frame index: ``plan(i) -> (pcmd, valid)``; may raise at frame ``fail_at``."""
+
+    termination_rule = "teacher"
+    needs_rgb = True
+
+    def __init__(self, plan, fail_at: int | None = None, exc: BaseException | None = None):
+        self.plan, self.fail_at, self.exc, self.i = plan, fail_at, exc, 0
+        self.seen: list[Observation] = []
+
+    def reset(self) -> None:
+        self.i = 0
+
+    def __call__(self, obs: Observation) -> Decision:
+        if self.fail_at is not None and self.i == self.fail_at:
+            raise self.exc
+        self.seen.append(obs)
+        pcmd, valid = self.plan(self.i)
+        self.i += 1
+        pcmd = np.asarray(pcmd, dtype=np.int64)
+        return Decision(pcmd, np.zeros(3), None, None, 200.0 if valid else None, 1.0, valid)
+
+
+def make_backend(
+    link, clock, tmp_path=None, safety: dict | None = None, **backend
+) -> OlympeBackend:
+    b = {"address": "10.202.0.1", "confirm": False, "gimbal_settle_s": 0.5, **backend}
+    if tmp_path is not None:
+        b.setdefault("record", {"enabled": True, "root": str(tmp_path), "name": "flight"})
+    cfg = OlympeConfig.from_cfg(b)
+    sc = SafetyConfig.from_cfg(safety or {}, dry_run=cfg.dry_run, watch_target=not cfg.record_only)
+    intr = Intrinsics.from_hfov(160, 90)
+    return OlympeBackend(link, intr, cfg, sc, now=clock.now, sleep=clock.sleep)
+
+
+GOAL = np.array([[70.0, 40], [90, 40], [90, 60], [70, 60]])
+
+
+def fly_scripted(backend, ctrl, flight=FLIGHT):
+    return fly(backend, ctrl, GOAL, flight, "left", 0)
+
+
+# ---- the interface ---------------------------------------------------------------------------
+
+PROTOCOL = ("start", "observe", "send", "advance", "land", "state", "close")
+
+
+def test_both_backends_satisfy_the_backend_protocol():
+    from nser.flight.backends import Backend
+
+    for name in PROTOCOL:
+        ref = inspect.signature(getattr(Backend, name))
+        for cls in (TwinBackend, OlympeBackend):
+            sig = inspect.signature(getattr(cls, name))
+            assert list(sig.parameters)[: len(ref.parameters)] == list(ref.parameters), (cls, name)
+    assert TwinBackend.clock == "sim" and OlympeBackend.clock == "wall"
+    clock = VClock()
+    b = make_backend(ScriptedLink(clock), clock)
+    assert isinstance(b.intr, Intrinsics) and b.intr.width == 160
+
+
+# ---- frames ----------------------------------------------------------------------------------
+
+
+def synthetic_bgr(w: int = 1280, h: int = 720) -> np.ndarray:
+    yy, xx = np.mgrid[0:h, 0:w]
+    img = np.stack([(xx * 255 // w), (yy * 255 // h), ((xx + yy) * 255 // (w + h))], -1)
+    img = img.astype(np.uint8)
+    cv2.circle(img, (w // 2, h // 2), h // 4, (20, 200, 240), -1)
+    return img
+
+
+@pytest.mark.parametrize("fmt", ["I420", "NV12"])
+def test_yuv_frames_become_bgr_at_640x360_as_cv2_converts_them(fmt):
+    bgr = synthetic_bgr()
+    yuv = cv2.cvtColor(bgr, cv2.COLOR_BGR2YUV_I420)
+    if fmt == "NV12":
+        yuv = nv12_of(yuv, 1280, 720)
+    out = yuv_to_bgr(yuv, fmt, 640, 360)
+    assert out.shape == (360, 640, 3) and out.dtype == np.uint8
+    code = cv2.COLOR_YUV2BGR_I420 if fmt == "I420" else cv2.COLOR_YUV2BGR_NV12
+    ref = cv2.resize(cv2.cvtColor(yuv, code), (640, 360), interpolation=cv2.INTER_AREA)
+    np.testing.assert_array_equal(out, ref)
+    # and it is the picture: close to the original, colours in BGR order (the disc is yellow)
+    small = cv2.resize(bgr, (640, 360), interpolation=cv2.INTER_AREA)
+    assert np.abs(out.astype(int) - small).mean() < 4.0
+    b, g, r = out[180, 320]
+    assert r > 180 and g > 150 and b < 80
+    # a stream already at 640×360 is not resized
+    same = cv2.cvtColor(small, cv2.COLOR_BGR2YUV_I420)
+    np.testing.assert_array_equal(
+        yuv_to_bgr(same, "I420"), cv2.cvtColor(same, cv2.COLOR_YUV2BGR_I420)
+    )
+
+
+def test_bad_yuv_input_is_a_clear_error():
+    with pytest.raises(ValueError, match="YV12"):
+        yuv_to_bgr(np.zeros((540, 640), np.uint8), "YV12")
+    with pytest.raises(ValueError, match="shape"):
+        yuv_to_bgr(np.zeros((361, 640), np.uint8), "I420")
+
+
+# ---- commands --------------------------------------------------------------------------------
+
+
+def test_pcmd_maps_to_piloting_arguments_clamped_with_our_sign_conventions():
+    assert pcmd_to_piloting([10, -20, 5]) == (10, -20, 5, 0)
+    assert pcmd_to_piloting([100, -100, 100], (30, 30, 40)) == (30, -30, 40, 0)
+    assert pcmd_to_piloting([-55, 55, -55], (30, 30, 40)) == (-30, 30, -40, 0)
+    assert pcmd_to_piloting([np.nan, 1, 2]) == (0, 0, 0, 0)
+    assert pcmd_to_piloting([1, 2]) == (0, 0, 0, 0)
+    assert all(isinstance(v, int) for v in pcmd_to_piloting(np.array([3.0, 4.0, 5.0])))
+    cfg = CommandConfig()
+    # camera x right → roll right (+); camera y down = backwards for a pitched-down gimbal →
+    # pitch − (backward); +ωz about the down-looking optical axis → yaw + (clockwise from above)
+    roll, pitch, yaw, gaz = pcmd_to_piloting(to_pcmd([0.2, 0.0, 0.0], cfg))
+    assert roll == 10 and pitch == 0 and yaw == 0 and gaz == 0
+    assert pcmd_to_piloting(to_pcmd([0.0, 0.2, 0.0], cfg))[1] == -10
+    assert pcmd_to_piloting(to_pcmd([0.0, 0.0, math.radians(30)], cfg))[2] == 50
+    np.testing.assert_array_equal(clamp_pcmd([250, -3.4, 7.6]), [100, -3, 8])
+
+
+# ---- the safety state machine ----------------------------------------------------------------
+
+
+def flying(**kw) -> Safety:
+    s = Safety(SafetyConfig(**kw))
+    s.start(0.0)
+    assert s.state is State.TAKING_OFF and s.command([5, 5, 5]) is None
+    s.airborne(2.0)
+    s.frame(2.0)
+    assert s.state is State.TRACKING
+    return s
+
+
+def assert_landing(s: Safety, reason: str) -> None:
+    assert s.state is State.LANDING and s.reason == reason and s.must_land
+    assert s.command([10, 10, 10]) is None  # no more piloting once landing
+    with pytest.raises(SafetyStop) as e:
+        s.check()
+    assert e.value.status == reason
+    s.landed(True, 99.0)
+    assert s.state is State.LANDED
+
+
+def test_tracking_commands_are_clamped_and_zero_while_the_target_is_lost():
+    s = flying(bounds=(30, 30, 40))
+    np.testing.assert_array_equal(s.command([50, -50, 60]), [30, -30, 40])
+    s.frame(3.0)
+    s.target(False, 3.0)
+    assert s.state is State.HOVER_LOST
+    np.testing.assert_array_equal(s.command([50, -50, 60]), [0, 0, 0])
+    s.frame(4.0)
+    s.target(True, 4.0)
+    assert s.state is State.TRACKING and s.command([1, 2, 3]).tolist() == [1, 2, 3]
+    s.check()  # nothing ended the flight
+
+
+def test_every_landing_trigger():
+    s = flying()
+    s.error("ValueError: boom", 3.0)
+    assert_landing(s, "error")
+    s = flying()
+    s.interrupt(3.0)
+    assert_landing(s, "interrupted")
+    s = flying(max_flight_s=10.0)
+    s.frame(11.9)
+    s.tick(11.9)
+    assert s.state is State.TRACKING
+    s.frame(12.0)
+    s.tick(12.0)
+    assert_landing(s, "timeout")
+    s = flying(lost_timeout_s=3.0)
+    s.frame(5.0)
+    s.target(False, 5.0)
+    s.frame(7.9)
+    s.target(False, 7.9)
+    assert s.state is State.HOVER_LOST
+    s.frame(8.0)
+    s.target(False, 8.0)
+    assert_landing(s, "lost")
+    s = flying(stall_timeout_s=1.0)
+    s.frame(5.0)
+    s.tick(5.9)
+    assert s.state is State.TRACKING
+    s.tick(6.0)
+    assert_landing(s, "stall")
+    s = Safety(SafetyConfig(takeoff_timeout_s=5.0))
+    s.start(0.0)
+    s.frame(5.0)
+    s.tick(5.0)
+    assert_landing(s, "takeoff_timeout")
+    s = flying()
+    s.flying_state("hovering", 3.0)
+    s.flying_state("landed", 4.0)
+    assert_landing(s, "drone_landed")
+    s = flying()
+    s.flying_state("emergency", 3.0)
+    assert_landing(s, "emergency")
+    s = flying()
+    s.finish("hard", 20.0)
+    assert s.state is State.LANDING and s.reason == "hard"
+
+
+def test_first_trigger_wins_and_failures_before_take_off_land_nothing():
+    s = flying()
+    s.frame(3.0)
+    s.tick(10.0)  # stall
+    s.interrupt(10.1)
+    s.finish("hard", 10.2)
+    assert s.reason == "stall"
+    s.landed(False)
+    assert s.state is State.ABORTED  # a landing that was not confirmed
+    s = Safety(SafetyConfig())
+    s.error("could not connect")
+    assert s.state is State.ABORTED and not s.must_land
+
+
+def test_dry_run_never_pilots_nor_lands():
+    s = Safety(SafetyConfig(dry_run=True))
+    s.start(0.0)
+    assert s.state is State.TRACKING and not s.took_off
+    assert s.command([10, 10, 10]) is None and not s.may_pilot
+    s.flying_state("landed", 1.0)  # on the ground all along: not a landing
+    assert s.state is State.TRACKING
+    s.frame(1.0)
+    s.tick(2.5)
+    assert s.state is State.LANDING and s.reason == "stall" and not s.must_land
+    # record-only: the pilot is in charge, a lost target does not end the recording
+    s = Safety(SafetyConfig(dry_run=True, watch_target=False, lost_timeout_s=1.0))
+    s.start(0.0)
+    for t in np.arange(0.0, 5.0, 0.1):
+        s.frame(t)
+        s.target(False, t)
+    assert s.state is State.HOVER_LOST and s.reason is None
+
+
+def test_safety_config_errors_name_the_key():
+    with pytest.raises(ConfigError, match=r"backend\.safety\.bounds"):
+        SafetyConfig.from_cfg({"bounds": [30, 30]})
+    with pytest.raises(ConfigError, match=r"backend\.safety\.stall_timeout_s"):
+        SafetyConfig.from_cfg({"stall_timeout_s": 0})
+    with pytest.raises(ConfigError, match="unknown keys"):
+        SafetyConfig.from_cfg({"stal_timeout_s": 1})
+    with pytest.raises(ConfigError, match=r"backend\.address"):
+        OlympeConfig.from_cfg({"address": None})
+
+
+# ---- wall-clock pacing -----------------------------------------------------------------------
+
+
+def test_advance_sleeps_until_the_next_processed_frame_is_due():
+    clock = VClock()
+    link = ScriptedLink(clock)
+    b = make_backend(link, clock)
+    b.start("left", 0, 45.0)
+    obs = b.observe()
+    t_obs = clock.t
+    clock.sleep(0.02)  # processing took 20 ms
+    b.advance(1 / 15)
+    assert clock.t == pytest.approx(t_obs + 1 / 15, abs=1e-6)
+    obs2 = b.observe()
+    assert 0.05 < obs2.t - obs.t < 0.1  # the newest frame, one period later
+    clock.sleep(0.2)  # processing slower than the period: no sleep, no debt
+    t = clock.t
+    b.advance(1 / 15)
+    assert clock.t == pytest.approx(t) and b.overruns == 1
+    assert obs2.rgb.shape == (90, 160, 3) and obs2.pose["z"] == pytest.approx(1.1)
+    b.close()
+
+
+def test_real_time_pacing_with_a_streaming_thread():
+    """On the real monotonic clock: frames from another thread, the loop paced at 20 Hz."""
+    stop = threading.Event()
+
+    class ThreadLink(ScriptedLink):
+        def start_video(self, on_frame):
+            frame = i420(self.image(0.0))
+
+            def run():
+                while not stop.is_set():
+                    on_frame(frame, "I420")
+                    time.sleep(1 / 60)
+
+            threading.Thread(target=run, daemon=True).start()
+
+        def takeoff(self, timeout):
+            self.flying_state = "hovering"
+            return True
+
+    link = ThreadLink(VClock())
+    cfg = OlympeConfig.from_cfg({"address": "10.202.0.1", "confirm": False, "gimbal_settle_s": 0})
+    b = OlympeBackend(link, Intrinsics.from_hfov(160, 90), cfg, SafetyConfig())
+    try:
+        b.start("left", 0, 45.0)
+        t0 = time.monotonic()
+        ts = []
+        for _ in range(6):
+            ts.append(b.observe().t)
+            b.send(np.array([1, 2, 3]), 0.15)
+            b.advance(0.05)
+        elapsed = time.monotonic() - t0
+        assert 0.28 <= elapsed < 1.0, elapsed
+        assert all(0.02 < d < 0.2 for d in np.diff(ts))
+    finally:
+        stop.set()
+        b.close()
+    assert link.names()[-2:] == ["land", "close"]
+
+
+# ---- whole flights against scripted doubles --------------------------------------------------
+
+
+def test_scripted_flight_takes_off_pilots_and_lands_on_the_loop_timeout(tmp_path):
+    clock = VClock()
+    link = ScriptedLink(clock)
+    b = make_backend(link, clock, tmp_path, safety={"bounds": [30, 30, 40]})
+    ctrl = ScriptedController(lambda i: ([60, -5, -70], True))
+    flight = dict(FLIGHT, termination={"timeout_s": 2.0, "lost_timeout_s": 10})
+    res = fly_scripted(b, ctrl, flight)
+    b.close()
+    assert res.status == "timeout" and res.error is None
+    names = link.names()
+    assert names[:4] == ["connect", "start_video", "takeoff", "gimbal"]
+    assert link.calls[3] == ("gimbal", 45.0)
+    assert names[-3:] == ["hover", "land", "close"]
+    p = link.pilots()
+    assert len(p) == len(res.rows) and (p == [30, -5, -40, 0]).all()
+    assert all(c[5] == pytest.approx(0.15) for c in link.calls if c[0] == "piloting")
+    assert 28 <= len(res.rows) <= 32  # 2 s at 15 Hz
+    assert b.safety.state is State.LANDED and b.safety.reason == "timeout"
+    meta = check_run(tmp_path / "runs" / "flight")
+    assert meta["n_frames"] == len(res.rows) and meta["status"] == "timeout"
+    assert meta["intrinsics"]["width"] == 160 and meta["gimbal_deg"] == 45.0
+    assert meta["source"] == "sphinx" and not meta["ground_truth"]
+    df = read_table(tmp_path / "runs" / "flight")
+    assert {"frame", "t", "cmd_roll", "sent_roll", "speed_x", "altitude", "flying_state"} <= set(
+        df.columns
+    )
+    assert (df["cmd_roll"] == 60).all() and (df["sent_roll"] == 30).all()
+    img = cv2.imread(str(tmp_path / "runs" / "flight" / "images" / "000000.jpg"))
+    assert img.shape == (90, 160, 3)
+
+
+@pytest.mark.parametrize(
+    ("script", "status"),
+    [
+        ("exception", "error"),
+        ("timeout", "timeout"),
+        ("lost", "lost"),
+        ("stall", "stall"),
+        ("drone_landed", "drone_landed"),
+    ],
+)
+def test_every_trigger_lands_the_drone(script, status, tmp_path):
+    clock = VClock()
+    link = ScriptedLink(clock)
+    safety = {"lost_timeout_s": 0.5, "stall_timeout_s": 0.3, "max_flight_s": 1.0}
+    plan, fail = (lambda i: ([10, 10, 10], True)), None
+    if script == "exception":
+        fail = 5
+    elif script == "lost":
+        plan = lambda i: ([0, 0, 0], i < 3)  # noqa: E731
+    elif script == "stall":
+        link.stall_at = clock.t + 2.0
+    elif script == "drone_landed":
+        link.land_after = clock.t + 2.0
+    if script != "timeout":
+        safety["max_flight_s"] = 30.0
+    b = make_backend(link, clock, tmp_path, safety=safety)
+    ctrl = ScriptedController(plan, fail_at=fail, exc=RuntimeError("perception crashed"))
+    res = fly_scripted(b, ctrl)
+    b.close()
+    assert res.status == status, (res.status, res.error)
+    assert "land" in link.names() and b.safety.state is State.LANDED
+    assert link.names().index("land") > link.names().index("takeoff")
+    if script == "exception":
+        assert "perception crashed" in res.error and len(res.rows) == 5
+    if script == "lost":
+        assert (link.pilots()[3:] == 0).all()  # hovering while lost
+    assert check_run(tmp_path / "runs" / "flight")["status"] == status
+
+
+def test_ctrl_c_lands_then_propagates(tmp_path):
+    clock = VClock()
+    link = ScriptedLink(clock)
+    b = make_backend(link, clock, tmp_path)
+    ctrl = ScriptedController(lambda i: ([5, 5, 5], True), fail_at=4, exc=KeyboardInterrupt())
+    with pytest.raises(KeyboardInterrupt):
+        fly_scripted(b, ctrl)
+    assert link.names()[-1] == "land" and b.safety.reason == "interrupted"
+    b.close()
+    assert check_run(tmp_path / "runs" / "flight")["n_frames"] == 4  # the frames are kept
+
+
+def test_failed_take_off_or_interrupted_start_lands_and_raises():
+    clock = VClock()
+    link = ScriptedLink(clock)
+    link.takeoff_ok = False
+    b = make_backend(link, clock)
+    with pytest.raises(SafetyStop, match="take-off"):
+        b.start("left", 0, 45.0)
+    assert link.names()[-1] == "land" and b.safety.reason == "takeoff_timeout"
+
+    class Interrupted(ScriptedLink):
+        def set_gimbal(self, pitch_deg, timeout):
+            raise KeyboardInterrupt
+
+    link = Interrupted(clock)
+    b = make_backend(link, clock)
+    with pytest.raises(KeyboardInterrupt):
+        b.start("left", 0, 45.0)
+    assert link.names()[-1] == "land" and b.safety.reason == "interrupted"
+
+
+def test_dry_run_and_record_only_never_send_flight_commands(tmp_path):
+    for mode in ("dry_run", "record_only"):
+        clock = VClock()
+        link = ScriptedLink(clock)
+        link.fmt = "NV12"
+        b = make_backend(link, clock, tmp_path / mode, **{mode: True})
+        ctrl = ScriptedController(lambda i: ([20, 20, 20], True))
+        flight = dict(FLIGHT, termination={"timeout_s": 1.0, "lost_timeout_s": 10})
+        res = fly_scripted(b, ctrl, flight)
+        b.close()
+        assert res.status == "timeout" and len(res.rows) >= 14
+        assert set(link.names()) == {"connect", "start_video", "gimbal", "close"}
+        meta = check_run(tmp_path / mode / "runs" / "flight")
+        assert meta["dry_run"] and meta["record_only"] == (mode == "record_only")
+        df = read_table(tmp_path / mode / "runs" / "flight")
+        assert (df["cmd_roll"] == 20).all() and (df["sent_roll"] == 0).all()
+        assert ctrl.seen[0].rgb.shape == (90, 160, 3)  # NV12 decoded
+
+
+def test_confirm_asks_before_take_off():
+    clock = VClock()
+    link = ScriptedLink(clock)
+    cfg = OlympeConfig.from_cfg({"address": "192.168.42.1", "gimbal_settle_s": 0})
+    asked = []
+    b = OlympeBackend(
+        link,
+        Intrinsics.from_hfov(160, 90),
+        cfg,
+        SafetyConfig(),
+        now=clock.now,
+        sleep=clock.sleep,
+        ask=lambda msg: asked.append((msg, list(link.names()))) or "",
+    )
+    b.start("down_left", 0, 45.0)
+    assert "down_left" in asked[0][0] and "takeoff" not in asked[0][1]
+    b.close()
+
+
+class TwinLink(ScriptedLink):
+    """A drone double flown in the digital twin: PCMD → kinematic Anafi → rendered frames.
+
+    The frames are synthetic pictures of the twin's exact part map (car front red, back blue);
+    the part map of each streamed frame is kept so an oracle perception can stand in for YOLO.
+    """
+
+    def __init__(self, clock, twin, sim_cfg, drone_cfg, pose: str):
+        super().__init__(clock, twin.intr.width, twin.intr.height)
+        self.twin = twin
+        self.params = DroneParams(**drone_cfg)
+        p = start_pose(pose, sim_cfg["poses"])
+        self.drone = KinematicDrone(self.params, DroneState(p.x, p.y, self.params.altitude, p.yaw))
+        self.cmd, self.cmd_until, self.last_t = np.zeros(3), 0.0, clock.t
+        self.parts: dict[int, np.ndarray] = {}
+
+    def piloting(self, roll, pitch, yaw, gaz, duration):
+        super().piloting(roll, pitch, yaw, gaz, duration)
+        self.cmd, self.cmd_until = np.array([roll, pitch, yaw], float), self.clock.t + duration
+
+    def tick(self, t):
+        if self.flying_state == "hovering" and t > self.last_t:
+            self.drone.step(
+                self.cmd if t <= self.cmd_until + 1e-9 else np.zeros(3), t - self.last_t
+            )
+        self.last_t = t
+        super().tick(t)
+
+    def image(self, t):
+        s = self.drone.s
+        part = self.twin.render(s.x, s.y, s.z, s.yaw, rgb=False).part
+        self.parts[self.frames_sent + 1] = part  # the backend's frame sequence number
+        palette = np.array([[90, 90, 90], [200, 40, 40], [40, 40, 200]], np.uint8)
+        return palette[part]
+
+    def telemetry(self):
+        s, tel = self.drone.s, super().telemetry()
+        vx = s.v_forward * math.cos(s.yaw) + s.v_right * math.sin(s.yaw)
+        vy = s.v_forward * math.sin(s.yaw) - s.v_right * math.cos(s.yaw)
+        tel.update(speed_x=vx, speed_y=-vy, yaw_ned=-s.yaw, altitude=s.z)  # NED
+        return tel
+
+
+class LinkOracle:
+    """The oracle perception on the part map of the frame the backend streamed."""
+
+    needs_rgb = True
+
+    def __init__(self, link: TwinLink, width: int):
+        self.link, self.oracle = link, OraclePerception(width)
+
+    def reset(self):
+        self.oracle.reset()
+
+    def __call__(self, obs):
+        part = self.link.parts[obs.extra["frame_seq"]]
+        return self.oracle(Observation(obs.t, obs.rgb, part=part))
+
+
+def test_full_flight_in_the_twin_through_the_olympe_backend(tmp_path, sim_cfg, drone_cfg):
+    from nser.sim.twin import Twin
+
+    cam = dict(load_conf("camera", "anafi"), width=160, height=90)
+    twin = Twin(sim_cfg, cam, quality="low")
+    twin.set_gimbal(45.0)
+    ctrl_cfg = load_conf("controller", "teacher")
+    try:
+        ref = TwinBackend(sim_cfg, cam, drone_cfg, twin=twin)
+        goal = capture_goal(ref, OraclePerception(160), 45.0)
+        clock = VClock()
+        link = TwinLink(clock, twin, sim_cfg, drone_cfg, "down_left")
+        b = make_backend(link, clock, tmp_path, safety={"bounds": [30, 30, 40]})
+        ctrl = TeacherController(LinkOracle(link, 160), b.intr, goal, ctrl_cfg, 1.1, 45.0)
+        flight = dict(load_conf("flight", "default"))
+        res = fly(b, ctrl, goal, flight, "down_left", 0)
+        b.close()
+    finally:
+        twin.close()
+    assert res.status in ("hard", "soft"), (res.status, res.error)
+    names = link.names()
+    assert names[:4] == ["connect", "start_video", "takeoff", "gimbal"]
+    assert names[-3:] == ["hover", "land", "close"]
+    p = link.pilots()
+    assert np.abs(p[:, 0]).max() <= 30 and np.abs(p[:, 2]).max() <= 40 and (p[:, 3] == 0).all()
+    assert np.abs(p).sum() > 0
+    df = pd.DataFrame(res.rows)
+    assert df["error_px"].iloc[-1] < 15 and df["t"].iloc[-1] < 60
+    # dead-reckoned odometry from the NED speeds matches the twin's flown distance
+    assert df["distance"].iloc[-1] == pytest.approx(link.drone.distance, rel=0.1)
+    meta = check_run(tmp_path / "runs" / "flight")
+    assert meta["n_frames"] == len(df) and meta["status"] == res.status
+
+
+# ---- configuration and the missing-Olympe error ----------------------------------------------
+
+
+def fly_cfg(*overrides: str) -> dict:
+    from hydra import compose, initialize_config_dir
+    from omegaconf import OmegaConf
+
+    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
+        cfg = compose(config_name="fly", overrides=["backend=olympe", *overrides])
+    cfg = OmegaConf.to_container(cfg, resolve=False)
+    cfg.pop("hydra", None)
+    return OmegaConf.to_container(OmegaConf.create(cfg), resolve=True)
+
+
+def test_backend_olympe_without_olympe_is_a_clear_config_error(monkeypatch):
+    from nser.flight.session import build_backend
+
+    monkeypatch.setitem(sys.modules, "olympe", None)  # as if not installed
+    cfg = fly_cfg()
+    assert cfg["backend"]["address"] == "192.168.42.1"
+    with pytest.raises(ConfigError) as e:
+        build_backend(cfg)
+    msg = str(e.value)
+    assert "parrot-olympe" in msg and '".[drone]"' in msg and ".venv-drone" in msg
+    assert msg == DRONE_ENV_HINT and "\n" not in msg
+
+
+def test_fly_job_with_backend_olympe_exits_with_the_install_hint(tmp_path):
+    import importlib.util
+
+    from conftest import run_job
+
+    if importlib.util.find_spec("olympe") is not None:
+        pytest.skip("olympe is installed here (the drone environment)")
+    res = run_job("fly", "backend=olympe", f"hydra.run.dir={tmp_path / 'fly'}", timeout=120)
+    assert res.returncode == 2, res.stderr[-2000:]
+    assert '".[drone]"' in res.stderr and "Traceback" not in res.stderr
+
+
+def test_olympe_config_checks(monkeypatch):
+    link = ScriptedLink(VClock())
+    with pytest.raises(ConfigError, match="perception=learned"):
+        OlympeBackend.from_config(fly_cfg(), link=link)
+    cfg = fly_cfg("perception=learned", "backend.dry_run=true", "camera.width=320")
+    cfg["eval"] = {"workers": 2}
+    with pytest.raises(ConfigError, match="eval.workers=1"):
+        OlympeBackend.from_config(cfg, link=link)
+    cfg["eval"] = {"workers": 1}
+    b = OlympeBackend.from_config(cfg, link=link)
+    assert b.cfg.dry_run and b.safety_cfg.dry_run and b.intr.width == 320
+    assert b.safety_cfg.bounds == (30, 30, 40)
+    with pytest.raises(ConfigError, match="goal.file"):
+        b.start("goal", 0, 45.0)
+
+
+def test_importing_nser_and_twin_jobs_never_import_olympe():
+    code = (
+        "import sys, importlib.abc\n"
+        "class Block(importlib.abc.MetaPathFinder):\n"
+        "    def find_spec(self, name, path, target=None):\n"
+        "        if name.split('.')[0] in ('olympe', 'olympe_deps'):\n"
+        "            raise ImportError('olympe imported')\n"
+        "sys.meta_path.insert(0, Block())\n"
+        "import nser, nser.flight.olympe_backend, nser.flight.session, nser.flight.loop, nser.fly\n"
+        "print('ok')\n"
+    )
+    res = subprocess.run(
+        [sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=120
+    )
+    assert res.returncode == 0 and "ok" in res.stdout, res.stderr[-2000:]

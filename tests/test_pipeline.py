@@ -1,0 +1,84 @@
+"""The main pipeline: stage selection, caching by configuration hash, resume, the report."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+from conftest import run_job
+
+from nser import stages
+from nser.core.errors import ConfigError
+
+SMALL = "pipeline.common=['camera.width=320','camera.height=180','eval.runs_per_pose=1']"
+
+
+def test_closure_adds_what_stages_need_in_order():
+    assert stages.closure(["eval_teacher_oracle"]) == ["goal", "eval_teacher_oracle"]
+    got = stages.closure(["finetune"])
+    assert got == [
+        "goal",
+        "teacher_flights",
+        "label",
+        "train_student",
+        "shifted_flights",
+        "label_shifted",
+        "finetune",
+    ]
+    assert stages.closure(list(stages.STAGE_NAMES)) == list(stages.STAGE_NAMES)
+    with pytest.raises(ConfigError, match="train_yolo"):
+        stages.closure(["train_yolov8"])
+
+
+def test_stage_hash_covers_every_override():
+    a = stages.stage_hash("evaluate", ["preset=quick"])
+    assert a == stages.stage_hash("evaluate", ["preset=quick"])
+    assert a != stages.stage_hash("evaluate", ["preset=quick", "eval.seed=1"])
+    assert a != stages.stage_hash("fly", ["preset=quick"])
+
+
+def _pipeline(out, *extra):
+    r = run_job(
+        "pipeline", "pipeline.stages=[eval_teacher_oracle]", SMALL, *extra, f"hydra.run.dir={out}"
+    )
+    assert r.returncode == 0, r.stderr[-3000:]
+    return json.loads((out / "pipeline.json").read_text())["stages"]
+
+
+def test_pipeline_caches_resumes_and_reports(tmp_path):
+    out = tmp_path / "pl"
+    first = _pipeline(out)
+    assert [s["name"] for s in first] == ["goal", "eval_teacher_oracle"]
+    assert [s["status"] for s in first] == ["ran", "ran"]
+    ev = out / first[1]["dir"].rsplit("/", 1)[-1]
+    metrics = json.loads((ev / "metrics.json").read_text())
+    assert metrics["runs"] == 8 and metrics["mean"]["success_rate"] == 1.0  # closed loop works
+    report = (out / "report.md").read_text()
+    assert "| **Mean** | NSER-IBVS teacher (oracle perception) |" in report
+    assert "goal.png" in report and "trajectories.png" in report
+    html = (out / "report.html").read_text()
+    assert html.count("data:image/png;base64,") >= 3  # images inline: one file to share
+
+    # nothing changed: every stage is cached
+    assert [s["status"] for s in _pipeline(out)] == ["cached", "cached"]
+
+    # an interrupted stage (no summary yet) resumes in its folder: finished flights are kept
+    flight = next((ev / "flights").glob("*.json"))
+    mtime = flight.stat().st_mtime_ns
+    (ev / "summary.json").unlink()
+    again = _pipeline(out)
+    assert [s["status"] for s in again] == ["cached", "resumed"]
+    assert flight.stat().st_mtime_ns == mtime
+
+    # a changed configuration is a new folder, never mixed with the old one
+    changed = _pipeline(out, "pipeline.overrides.eval_teacher_oracle=['eval.seed=5']")
+    assert changed[1]["status"] == "ran" and changed[1]["dir"] != again[1]["dir"]
+
+
+def test_pipeline_rejects_unknown_stage_names(tmp_path):
+    r = run_job("pipeline", "pipeline.stages=[train_yolov8]", f"hydra.run.dir={tmp_path}")
+    assert r.returncode == 2 and "train_yolov8" in r.stderr and "train_yolo" in r.stderr
+    r = run_job(
+        "pipeline", "pipeline.overrides.train_yolov8=['yolo.epochs=1']", f"hydra.run.dir={tmp_path}"
+    )
+    assert r.returncode != 0 and "train_yolov8" in r.stderr
