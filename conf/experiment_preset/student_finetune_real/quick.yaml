@@ -7,4 +7,4 @@ data:
 model:
   arch: student_fast
 trainer:
-  max_epochs: 6
+  max_epochs: 4

@@ -2,4 +2,4 @@
 data:
   root: data/twin/quick
 yolo:
-  epochs: 12
+  epochs: 30
