@@ -69,7 +69,9 @@ def run(cfg: DictConfig, out: Path) -> dict:
         raise ConfigError(
             f"pipeline.overrides names unknown stages {unknown}; stages: {', '.join(st.STAGE_NAMES)}."
         )
-    names = st.closure(_selected(to_container(p.stages)))
+    names = st.closure(
+        _selected(OmegaConf.to_object(p.stages) if OmegaConf.is_config(p.stages) else p.stages)
+    )
     common = [f"preset={p.preset}", *[_forced(str(a)) for a in (to_container(p.common) or [])]]
     outputs: dict[str, dict] = {}
     records: list[dict] = []
