@@ -1,4 +1,6 @@
 # python -m nser.train experiment=<yolo_sim|splitter_sim|student_pretrain_sim|student_finetune_real>
+#   logger=csv|tensorboard|wandb|[csv,wandb]|none   trainer=cpu|auto|ddp|ddp_spawn_cpu
+#   hparams_search=student_optuna|splitter_optuna   -m (grid multirun) hydra/launcher=local_parallel|slurm
 defaults:
   - trainer: cpu
   - logger: csv
@@ -6,6 +8,7 @@ defaults:
   - _self_
   - preset: default
   - optional experiment_preset@_global_: ${experiment}/${preset}
+  - hparams_search: null     # student_optuna | splitter_optuna (conf/hparams_search)
   - override hydra/job_logging: nser
 
 seed: 0

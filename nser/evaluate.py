@@ -3,10 +3,21 @@
 Writes ``flights/<pose>_<k>.csv|json`` (one per flight, atomically; a re-run into the same
 ``hydra.run.dir`` resumes and skips finished flights), ``metrics.json`` (DESIGN §6), a markdown
 table in the layout of paper Table 3, and the trajectory and evolution plots.
+
+Fan-out: ``eval.poses`` and ``eval.run_offset`` select a part of the suite, so parts run as
+separate jobs (``-m eval.poses=[left],[right]``, on any Hydra launcher); run seeds depend only on
+(seed, pose, run index), so the parts are the flights of the whole suite, and
+``python -m nser.merge`` joins them into one ``metrics.json``.
+
+``ckpt=PATH`` alone evaluates a student checkpoint: it selects ``controller=student`` and takes
+the sim and camera the model was trained for from the saved config of the run that made it
+(its training run, followed back through its label tables to the teacher flights);
+command-line values still win.
 """
 
 from __future__ import annotations
 
+import json
 import logging
 from pathlib import Path
 from typing import Any
@@ -14,7 +25,7 @@ from typing import Any
 import pandas as pd
 from omegaconf import DictConfig
 
-from nser.core.errors import ConfigError
+from nser.core.errors import ConfigError, DataError
 from nser.core.io import atomic_write_text, read_json, write_json
 from nser.core.job import cli, parallel, to_container
 from nser.flight.goal import save_goal
@@ -67,8 +78,123 @@ def fly_one(cfg: dict, pose: str, k: int, flights_dir: str) -> dict:
     return summary
 
 
+DOMAIN_GROUPS = ("sim", "camera")  # what a student checkpoint brings from its training data
+
+
+def _task_overrides() -> list[str]:
+    from nser.training.tracking import hydra_context
+
+    return [o.lstrip("+~") for o in hydra_context().get("task_overrides", [])]
+
+
+def _find_run_dir(path: Path, levels: int = 3) -> Path | None:
+    """The run folder holding ``path`` (a checkpoint in ``<run>/checkpoints/``, a label table)."""
+    from nser.training.tracking import RESOLVED_CONFIG
+
+    d = path if path.is_dir() else path.parent
+    for _ in range(levels + 1):
+        if (d / RESOLVED_CONFIG).is_file() or (d / ".hydra" / "config.yaml").is_file():
+            return d
+        if d.parent == d:
+            break
+        d = d.parent
+    return None
+
+
+def domain_of_run(run_dir: Path, depth: int = 3) -> tuple[dict, str] | None:
+    """(``{sim, camera}``, the run folder they come from): the run's own config when it has
+    them, else the runs that produced its data (label tables → teacher flights)."""
+    from nser.training.tracking import read_run_config
+
+    rc = read_run_config(run_dir) or {}
+    if all(isinstance(rc.get(g), dict) for g in DOMAIN_GROUPS):
+        return {g: rc[g] for g in DOMAIN_GROUPS}, str(run_dir)
+    if depth <= 0:
+        return None
+    sources = [*((rc.get("data") or {}).get("labels") or [])]
+    src = (rc.get("label") or {}).get("source")
+    sources += [src] if isinstance(src, str) else list(src or [])
+    for s in sources:
+        d = _find_run_dir(Path(str(s)))
+        if d is not None and d.resolve() != Path(run_dir).resolve():
+            found = domain_of_run(d, depth - 1)
+            if found:
+                return found
+    return None
+
+
+def _set_path(d: dict, dotted: list[str], value) -> None:
+    for k in dotted[:-1]:
+        d = d.setdefault(k, {})
+    d[dotted[-1]] = value
+
+
+def _get_path(d: dict, dotted: list[str]):
+    for k in dotted:
+        d = d[k]
+    return d
+
+
+def from_checkpoint(c: dict, overrides: list[str]) -> dict:
+    """``ckpt=PATH``: the student controller and the sim/camera of the checkpoint's own run
+    (values given on the command line win); records where they came from in ``c["checkpoint_run"]``."""
+    ckpt = c.get("ckpt")
+    if not ckpt:
+        return c
+    p = Path(str(ckpt))
+    if not p.is_file():
+        raise DataError(
+            f"ckpt={ckpt} does not exist; give the best_checkpoint of a `python -m nser.train "
+            "experiment=student_pretrain_sim` run (see its summary.json)."
+        )
+    if c["controller"]["name"] != "student":
+        if any(o.startswith("controller=") for o in overrides):
+            raise ConfigError(
+                f"ckpt={ckpt} is a student checkpoint but controller={c['controller']['name']} was "
+                "chosen; drop the controller= override (ckpt selects controller=student), or drop ckpt."
+            )
+        import yaml
+
+        from nser.core.job import CONF_DIR
+
+        student = yaml.safe_load((Path(CONF_DIR) / "controller" / "student.yaml").read_text())
+        c["controller"] = {**student, "checkpoint": str(ckpt)}
+    info: dict = {"checkpoint": str(ckpt), "run_dir": None, "adopted": {}}
+    run_dir = _find_run_dir(p)
+    if run_dir is None or not c["eval"].get("from_checkpoint_run", True):
+        if run_dir is None:
+            log.warning("no saved run config beside %s: sim/camera as configured", ckpt)
+        c["checkpoint_run"] = info
+        return c
+    info["run_dir"] = str(run_dir)
+    found = domain_of_run(run_dir)
+    if found is None:
+        log.warning("the run %s does not say which sim/camera it was trained for", run_dir)
+        c["checkpoint_run"] = info
+        return c
+    domain, source = found
+    for g in DOMAIN_GROUPS:
+        if any(o.startswith(f"{g}=") for o in overrides):
+            continue  # the group was chosen on the command line
+        new = json.loads(json.dumps(domain[g]))
+        for o in overrides:  # single values given on the command line still win
+            key = o.split("=", 1)[0]
+            if key.startswith(f"{g}."):
+                dotted = key.split(".")[1:]
+                _set_path(new, dotted, _get_path(c[g], dotted))
+        if new != c[g]:
+            log.info("%s from the checkpoint's run (%s)", g, source)
+        c[g] = new
+        info["adopted"][g] = source
+    c["checkpoint_run"] = info
+    return c
+
+
 def run(cfg: DictConfig, out: Path) -> dict:
-    c = to_container(cfg)
+    c = from_checkpoint(to_container(cfg), _task_overrides())
+    from nser.training.tracking import write_resolved_config
+
+    write_resolved_config(out, c, "evaluate")
     e = c["eval"]
     poses = list(e["poses"])
     unknown = [p for p in poses if p not in c["sim"]["poses"]]
@@ -78,6 +204,11 @@ def run(cfg: DictConfig, out: Path) -> dict:
         )
     if int(e["runs_per_pose"]) < 1:
         raise ConfigError(f"eval.runs_per_pose={e['runs_per_pose']!r} must be >= 1.")
+    offset = int(e.get("run_offset", 0) or 0)
+    if offset < 0:
+        raise ConfigError(f"eval.run_offset={offset} must be >= 0 (the first run index of a part).")
+    if len(set(poses)) != len(poses):
+        raise ConfigError(f"eval.poses={poses} names a pose twice; list each pose once.")
     flights_dir = out / "flights"
     flights_dir.mkdir(parents=True, exist_ok=True)
     # goal features once, in the parent, stored beside the results
@@ -86,7 +217,7 @@ def run(cfg: DictConfig, out: Path) -> dict:
     twin = getattr(s.backend, "twin", None)
     car_size = [2 * twin.scene.car.half_length, 2 * twin.scene.car.half_width] if twin else None
     s.backend.close()
-    jobs = [(p, k) for p in poses for k in range(int(e["runs_per_pose"]))]
+    jobs = [(p, k) for p in poses for k in range(offset, offset + int(e["runs_per_pose"]))]
     done = {}
     for p, k in jobs:
         f = flights_dir / f"{flight_name(p, k)}.json"
@@ -129,6 +260,8 @@ def run(cfg: DictConfig, out: Path) -> dict:
         runs_per_pose=int(e["runs_per_pose"]),
         car_size_m=car_size,
         goal_points=s.goal.tolist(),
+        part={"poses": poses, "run_offset": offset, "runs_per_pose": int(e["runs_per_pose"])},
+        **({"checkpoint_run": c["checkpoint_run"]} if "checkpoint_run" in c else {}),
     )
     write_json(out / "metrics.json", doc)
     report(out, doc, c)

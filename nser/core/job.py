@@ -34,6 +34,23 @@ if not OmegaConf.has_resolver("nser.suffix"):
     OmegaConf.register_new_resolver("nser.suffix", lambda x: f"_{x}" if x else "")
 
 
+def _mkdir(path: str) -> str:
+    """``${nser.mkdir:DIR}`` → DIR, created: sqlite storage of a sweep lives in a folder that
+    Hydra only creates when the first job starts."""
+    Path(str(path)).mkdir(parents=True, exist_ok=True)
+    return str(path)
+
+
+if not OmegaConf.has_resolver("nser.mkdir"):
+    OmegaConf.register_new_resolver("nser.mkdir", _mkdir)
+
+# ``${nser.ifset:VALUE,A,B}`` → A when VALUE is set (not null/empty), else B: folder names
+if not OmegaConf.has_resolver("nser.ifset"):
+    OmegaConf.register_new_resolver(
+        "nser.ifset", lambda value, a, b: a if value not in (None, "", "null") else b
+    )
+
+
 def git_commit() -> str | None:
     """The commit of the source tree, for provenance (None outside a git checkout)."""
     try:
@@ -77,8 +94,20 @@ def machine_info() -> dict[str, Any]:
     }
 
 
+def objective_value(result: dict) -> float | None:
+    """The job's ``objective`` as a float (what Hydra sweepers such as Optuna optimise)."""
+    obj = result.get("objective")
+    try:
+        return float(obj) if obj is not None else None
+    except (TypeError, ValueError):
+        return None
+
+
 def execute(name: str, cfg: DictConfig, run: Callable[[DictConfig, Path], dict]) -> Any:
-    """Run a job body, write ``summary.json``, turn user errors into one clear paragraph."""
+    """Run a job body, write ``summary.json``, turn user errors into one clear paragraph.
+
+    Returns the job's ``objective`` as a float: Hydra hands the task function's return value to
+    its sweeper (``hparams_search=...`` optimises it)."""
     out = output_dir()
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
@@ -89,6 +118,8 @@ def execute(name: str, cfg: DictConfig, run: Callable[[DictConfig, Path], dict])
         print(f"\nnser.{name}: error: {msg}\n", file=sys.stderr)
         write_json(out / "summary.json", {"job": name, "status": "error", "error": msg})
         sys.exit(2)
+    if int(result.get("global_rank", 0) or 0) != 0:
+        return objective_value(result)  # a distributed worker: rank 0 writes the summary
     summary = {
         "job": name,
         "status": "ok",
@@ -99,7 +130,7 @@ def execute(name: str, cfg: DictConfig, run: Callable[[DictConfig, Path], dict])
     }
     write_json(out / "summary.json", summary)
     log.info("summary written to %s", out / "summary.json")
-    return result.get("objective")
+    return objective_value(result)
 
 
 def _precheck_run_dir(argv: list[str]) -> None:

@@ -9,7 +9,7 @@ try to download it.
 from __future__ import annotations
 
 import logging
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -49,13 +49,23 @@ def _no_amp_download(device: str) -> None:
     trainer.check_amp = lambda model: str(device) not in ("cpu", "mps")
 
 
-def train_yolo(dataset_yaml: Path, out_dir: Path, y: Mapping[str, Any]) -> dict[str, Any]:
-    """Train YOLO11n-seg on an ultralytics dataset yaml; returns metrics and the weights path."""
+def train_yolo(
+    dataset_yaml: Path, out_dir: Path, y: Mapping[str, Any], loggers: Sequence[Any] = ()
+) -> dict[str, Any]:
+    """Train YOLO11n-seg on an ultralytics dataset yaml; returns metrics and the weights path.
+
+    ``loggers`` (Lightning loggers from the ``logger`` group) receive every epoch's losses,
+    validation metrics and learning rates, so YOLO runs show up in the same tracker as the
+    Lightning experiments; ultralytics' own integrations stay off."""
+    from nser.training.tracking import YoloTracking, disable_ultralytics_integrations
+
     if not Path(dataset_yaml).is_file():
         raise DataError(
             f"dataset yaml {dataset_yaml} does not exist; produce it with `python -m nser.generate` (it writes <run dir>/dataset.yaml)."
         )
     model = _yolo(y.get("weights"))
+    disable_ultralytics_integrations()
+    tracking = YoloTracking(loggers)
     device = str(y.get("device", "cpu"))
     _no_amp_download(device)
     args = dict(
@@ -88,12 +98,15 @@ def train_yolo(dataset_yaml: Path, out_dir: Path, y: Mapping[str, Any]) -> dict[
     if bool(y.get("resume", True)) and resume.is_file():
         log.info("resuming YOLO training from %s", resume)
         model = _yolo(str(resume))
+        tracking.attach(model)
         try:
             model.train(resume=True)
         except AssertionError:  # the run had already finished: nothing to resume
             pass
     else:
+        tracking.attach(model)
         model.train(**args)
+    tracking.replay_results(Path(out_dir) / "yolo" / "results.csv")  # multi-GPU: no callbacks
     best = Path(out_dir) / "yolo" / "weights" / "best.pt"
     trainer = getattr(model, "trainer", None)
     metrics = {

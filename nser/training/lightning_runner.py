@@ -1,8 +1,9 @@
 """Fit a LightningModule from config: trainer, loggers, checkpoints, early stopping, resume.
 
-The trainer group (``trainer=cpu|gpu|ddp|ddp_spawn``) sets accelerator/devices/strategy; the
-logger group (``logger=[csv,tensorboard,wandb]``) may select several trackers at once. A run
-interrupted and started again with the same ``hydra.run.dir`` resumes from ``checkpoints/last.ckpt``.
+The trainer group (``trainer=cpu|auto|ddp|ddp_spawn_cpu``) sets accelerator/devices/strategy/
+num_nodes/sync_batchnorm; the logger group (``logger=[csv,tensorboard,wandb]``) may select several
+trackers at once (:mod:`nser.training.tracking`). A run interrupted and started again with the
+same ``hydra.run.dir`` resumes from ``checkpoints/last.ckpt``.
 """
 
 from __future__ import annotations
@@ -17,41 +18,73 @@ import lightning as L
 from lightning.pytorch.callbacks import EarlyStopping, LearningRateMonitor, ModelCheckpoint
 
 from nser.core.errors import ConfigError
-from nser.core.job import git_commit
+from nser.training.tracking import build_loggers, finish_loggers, patch_lightning_ddp_for_hydra
 
 log = logging.getLogger(__name__)
 
+__all__ = ["build_loggers", "fit"]
 
-def build_loggers(
-    cfg: Mapping[str, Any] | None, out: Path, name: str, config: Mapping[str, Any]
-) -> list:
-    """Loggers selected in the ``logger`` group; each records the resolved config and commit."""
-    loggers = []
-    for key, lc in (cfg or {}).items():
-        if not lc or not lc.get("enabled", True):
-            continue
-        kind = lc.get("kind", key)
-        if kind == "csv":
-            from lightning.pytorch.loggers import CSVLogger
+STRATEGIES_SUBPROCESS = (
+    "ddp",
+    "ddp_find_unused_parameters_true",
+    "ddp_find_unused_parameters_false",
+)
 
-            lg = CSVLogger(str(out), name="csv", version="")
-        elif kind == "tensorboard":
-            from lightning.pytorch.loggers import TensorBoardLogger
 
-            lg = TensorBoardLogger(str(out), name="tensorboard", version="")
-        elif kind == "wandb":
-            from nser.training.tracking import wandb_logger
+def _checkpoint_state(path: Path) -> dict[str, Any]:
+    """Epoch and ModelCheckpoint state stored in a checkpoint: with ``ddp_spawn`` the trained
+    state lives in the worker processes and only the best path comes back to this one."""
+    import torch
 
-            lg = wandb_logger(lc, out, name)
+    try:
+        ck = torch.load(str(path), map_location="cpu", weights_only=False)
+    except (OSError, RuntimeError, EOFError):
+        return {}
+    state = {"epoch": ck.get("epoch")}
+    for key, cb in (ck.get("callbacks") or {}).items():
+        if str(key).startswith("ModelCheckpoint") and isinstance(cb, dict):
+            score = cb.get("best_model_score")
+            state["best_model_score"] = float(score) if score is not None else None
+    return state
+
+
+DDP_ENV = ("MASTER_ADDR", "MASTER_PORT", "NODE_RANK", "LOCAL_RANK", "WORLD_SIZE")
+
+
+def _end_distributed(env_before: dict[str, str | None]) -> None:
+    """After a ``ddp`` fit that launched its own ranks: close the process group and drop the
+    variables Lightning set, so the next job of a multirun (same process) starts a new group."""
+    import os
+
+    import torch.distributed as dist
+
+    if dist.is_available() and dist.is_initialized():
+        dist.destroy_process_group()
+    for key, value in env_before.items():
+        if value is None:
+            os.environ.pop(key, None)
         else:
+            os.environ[key] = value
+
+
+def check_trainer(t: Mapping[str, Any]) -> None:
+    """Clear errors for trainer settings this machine cannot run (before Lightning's own)."""
+    acc = str(t.get("accelerator", "auto"))
+    if acc in ("gpu", "cuda"):
+        import torch
+
+        if not torch.cuda.is_available():
             raise ConfigError(
-                f"logger.{key}.kind={kind!r} is unknown; choose csv, tensorboard or wandb."
+                f"trainer.accelerator={acc} but no CUDA GPU is visible here; use trainer=cpu, "
+                "trainer=auto, or trainer=ddp_spawn_cpu to try data-parallel training on the CPU."
             )
-        loggers.append(lg)
-    hp = {"config": dict(config), "git_commit": git_commit()}
-    for lg in loggers:
-        lg.log_hyperparams(hp)
-    return loggers
+    if bool(t.get("sync_batchnorm", False)) and acc == "cpu":
+        raise ConfigError(
+            "trainer.sync_batchnorm=true synchronises batch norm across GPUs only; set "
+            "trainer.sync_batchnorm=false with trainer.accelerator=cpu."
+        )
+    if int(t.get("num_nodes", 1)) < 1:
+        raise ConfigError(f"trainer.num_nodes={t.get('num_nodes')!r} must be >= 1.")
 
 
 def fit(
@@ -62,9 +95,14 @@ def fit(
     monitor: str,
     mode: str = "min",
     early_stopping: Mapping[str, Any] | None = None,
+    finish: bool = True,
 ) -> dict[str, Any]:
-    """Train with checkpoints in ``out/checkpoints`` and return the best score and paths."""
+    """Train with checkpoints in ``out/checkpoints`` and return the best score and paths.
+
+    ``finish=False`` leaves the loggers open (returned under ``"loggers"``, to be popped) so the
+    caller can log held-out results into the same run before :func:`finish_loggers`."""
     t = dict(cfg["trainer"])
+    check_trainer(t)
     ckdir = out / "checkpoints"
     callbacks: list = [
         ModelCheckpoint(
@@ -88,11 +126,16 @@ def fit(
     loggers = build_loggers(cfg.get("logger"), out, str(cfg.get("experiment_name", "train")), cfg)
     if loggers:
         callbacks.append(LearningRateMonitor(logging_interval="epoch"))
+    strategy = t.get("strategy", "auto")
+    if str(strategy) in STRATEGIES_SUBPROCESS:
+        # ranks > 0 re-run this job alone, not the whole command line (multirun, sweeps)
+        patch_lightning_ddp_for_hydra(str(cfg.get("entry_module", "nser.train")))
     trainer = L.Trainer(
         accelerator=t.get("accelerator", "auto"),
         devices=t.get("devices", "auto"),
-        strategy=t.get("strategy", "auto"),
+        strategy=strategy,
         num_nodes=int(t.get("num_nodes", 1)),
+        sync_batchnorm=bool(t.get("sync_batchnorm", False)),
         precision=t.get("precision", "32-true"),
         max_epochs=int(t["max_epochs"]),
         min_epochs=int(t.get("min_epochs", 1)),
@@ -111,18 +154,40 @@ def fit(
     ckpt_path = str(last) if last.is_file() and t.get("resume", True) else None
     if ckpt_path:
         log.info("resuming from %s", ckpt_path)
-    trainer.fit(module, datamodule=datamodule, ckpt_path=ckpt_path)
+    import os
+
+    env_before = {k: os.environ.get(k) for k in DDP_ENV}
+    launches_ranks = str(strategy) in STRATEGIES_SUBPROCESS and env_before["LOCAL_RANK"] is None
+    status = "failed"
+    try:
+        trainer.fit(module, datamodule=datamodule, ckpt_path=ckpt_path)
+        status = "success"
+    finally:
+        if finish or status != "success":
+            finish_loggers(loggers, status)
+        if launches_ranks:
+            _end_distributed(env_before)
     ck = callbacks[0]
     score = ck.best_model_score
+    epochs = int(trainer.current_epoch)
+    best_path = ck.best_model_path or (str(last) if last.is_file() else None)
+    if score is None and best_path and Path(best_path).is_file():  # ddp_spawn: read it back
+        state = _checkpoint_state(Path(best_path))
+        score = state.get("best_model_score")
+        if last.is_file():
+            epochs = max(epochs, int(_checkpoint_state(last).get("epoch") or 0) + 1)
     best = float(score) if score is not None and math.isfinite(float(score)) else None
     metrics = {k: float(v) for k, v in trainer.callback_metrics.items() if v.numel() == 1}
     return {
-        "best_checkpoint": ck.best_model_path or (str(last) if last.is_file() else None),
+        "best_checkpoint": best_path,
         "last_checkpoint": str(last) if last.is_file() else None,
         "monitor": monitor,
         "best_score": best,
-        "epochs": int(trainer.current_epoch),
+        "epochs": epochs,
+        "strategy": str(strategy),
+        "world_size": int(trainer.world_size),
         "metrics": metrics,
         "objective": best,
         "global_rank": trainer.global_rank,
+        **({} if finish else {"loggers": loggers}),
     }

@@ -69,16 +69,26 @@ def evaluate_segmenter(
 
 def train_yolo_task(c: dict, out: Path) -> dict[str, Any]:
     from nser.perception.yolo import train_yolo
+    from nser.training.tracking import build_loggers, finish_loggers, log_metrics
 
     y = c["yolo"]
-    res = train_yolo(dataset_yaml(c["data"]["root"]), out, y)
-    ev = evaluate_segmenter(
-        res["weights"],
-        c["data"]["root"],
-        int(y["imgsz"]),
-        float(y["eval"]["conf"]),
-        int(y["eval"]["max_frames"]),
-    )
+    data = dataset_yaml(c["data"]["root"])
+    loggers = build_loggers(c.get("logger"), out, str(c.get("experiment_name", "yolo")), c)
+    status = "failed"
+    try:
+        res = train_yolo(data, out, y, loggers=loggers)
+        ev = evaluate_segmenter(
+            res["weights"],
+            c["data"]["root"],
+            int(y["imgsz"]),
+            float(y["eval"]["conf"]),
+            int(y["eval"]["max_frames"]),
+        )
+        held = {f"held_out/{k}": v for k, v in ev.items()}
+        log_metrics(loggers, held, step=int(y["epochs"]))
+        status = "success"
+    finally:
+        finish_loggers(loggers, status)
     log.info(
         "YOLO held-out car-mask IoU %.3f (detection rate %.2f)",
         ev["mask_iou"],
@@ -120,6 +130,7 @@ def train_splitter_task(c: dict, out: Path) -> dict[str, Any]:
     from nser.data.splitter_data import SplitterDataModule
     from nser.models.splitter import SplitterModule
     from nser.training.lightning_runner import fit
+    from nser.training.tracking import finish_loggers, log_metrics
 
     L.seed_everything(int(c.get("seed", 0)), workers=True)
     d, m = c["data"], c["model"]
@@ -136,10 +147,20 @@ def train_splitter_task(c: dict, out: Path) -> dict[str, Any]:
         augment=d["augment"],
     )
     module = SplitterModule(**m)
-    res = fit(module, dm, c, out, monitor=str(c.get("monitor", "val/iou_parts")), mode="max")
+    res = fit(
+        module, dm, c, out, monitor=str(c.get("monitor", "val/iou_parts")), mode="max", finish=False
+    )
+    loggers = res.pop("loggers")
     if res["global_rank"] != 0:
+        finish_loggers(loggers)
         return res
-    ev = evaluate_splitter(res["best_checkpoint"], d["root"], int(c["eval"]["max_frames"]))
+    status = "failed"
+    try:
+        ev = evaluate_splitter(res["best_checkpoint"], d["root"], int(c["eval"]["max_frames"]))
+        log_metrics(loggers, {f"held_out/{k}": v for k, v in ev.items()}, step=res["epochs"])
+        status = "success"
+    finally:
+        finish_loggers(loggers, status)
     log.info("splitter held-out IoU front %.3f back %.3f", ev["iou_front"], ev["iou_back"])
     return {**res, "held_out": ev, "objective": ev["iou_parts"]}
 
