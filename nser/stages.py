@@ -202,8 +202,32 @@ def closure(selected: Sequence[str]) -> list[str]:
     return [n for n in STAGE_NAMES if n in want]
 
 
+def resolved_config(job: str, args: Sequence[str]) -> dict[str, Any] | None:
+    """The job's configuration as Hydra composes it from ``conf/`` and ``args`` (without the
+    ``hydra`` node), or None when it does not compose (the job itself then reports why)."""
+    from hydra import compose, initialize_config_dir
+    from hydra.core.hydra_config import HydraConfig
+    from omegaconf import OmegaConf
+
+    from nser.core.job import CONF_DIR
+
+    saved = HydraConfig.instance().cfg  # compose() must not disturb the running job
+    try:
+        with initialize_config_dir(str(Path(CONF_DIR).resolve()), version_base="1.3"):
+            cfg = compose(config_name=job, overrides=list(args))
+        return OmegaConf.to_container(cfg, resolve=True)
+    except Exception:  # noqa: BLE001 - any composition error is the job's to report
+        return None
+    finally:
+        HydraConfig.instance().cfg = saved
+
+
 def stage_hash(job: str, args: Sequence[str]) -> str:
-    text = json.dumps({"job": job, "args": list(args)}, sort_keys=True)
+    """A hash of what the stage will run: its job and its composed configuration (so an edited
+    config file changes it too), or its overrides when the configuration does not compose."""
+    cfg = resolved_config(job, args)
+    doc = {"job": job, "config": cfg} if cfg is not None else {"job": job, "args": list(args)}
+    text = json.dumps(doc, sort_keys=True, default=str)
     return hashlib.sha256(text.encode()).hexdigest()[:10]
 
 

@@ -30,11 +30,16 @@ def test_closure_adds_what_stages_need_in_order():
         stages.closure(["train_yolov8"])
 
 
-def test_stage_hash_covers_every_override():
+def test_stage_hash_is_a_hash_of_the_composed_configuration():
     a = stages.stage_hash("evaluate", ["preset=quick"])
     assert a == stages.stage_hash("evaluate", ["preset=quick"])
     assert a != stages.stage_hash("evaluate", ["preset=quick", "eval.seed=1"])
     assert a != stages.stage_hash("fly", ["preset=quick"])
+    # the same configuration said two ways is the same stage (the hash is not of the words)
+    assert stages.stage_hash("evaluate", ["eval.seed=0"]) == stages.stage_hash("evaluate", [])
+    cfg = stages.resolved_config("evaluate", ["preset=quick"])
+    assert cfg["eval"]["runs_per_pose"] == 2 and "hydra" not in cfg
+    assert stages.resolved_config("evaluate", ["eval.no_such_key=1"]) is None
 
 
 def _pipeline(out, *extra):
