@@ -77,6 +77,7 @@ def run(cfg: DictConfig, out: Path) -> dict:
     records: list[dict] = []
     t_start = time.perf_counter()
     from rich.console import Console
+    from rich.markup import escape
 
     console = Console(stderr=True)
     for i, name in enumerate(names, 1):
@@ -96,11 +97,11 @@ def run(cfg: DictConfig, out: Path) -> dict:
         done = st.completed(folder)
         if done is not None:
             status, minutes = "cached", float(done.get("elapsed_s", 0.0)) / 60
-            console.rule(f"[{i}/{len(names)}] {name}: cached ({folder.name})")
+            console.rule(escape(f"[{i}/{len(names)}] {name}: cached ({folder.name})"))
         else:
             status = "resumed" if folder.exists() else "ran"
-            console.rule(f"[{i}/{len(names)}] {name}: {stage.what}")
-            console.print(f"[dim]{command}[/dim]")
+            console.rule(escape(f"[{i}/{len(names)}] {name}: {stage.what}"))
+            console.print(command, style="dim", markup=False, highlight=False)
             minutes = st.run_job(stage.job, args, folder) / 60
             done = st.completed(folder)
             if done is None:
