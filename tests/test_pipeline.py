@@ -10,7 +10,11 @@ from conftest import run_job
 from nser import stages
 from nser.core.errors import ConfigError
 
-SMALL = "pipeline.common=['camera.width=320','camera.height=180','eval.runs_per_pose=1']"
+# a list value in an override too: stage commands are printed verbatim (not as rich markup)
+SMALL = (
+    "pipeline.common=['camera.width=320','camera.height=180','eval.runs_per_pose=1',"
+    "'eval.poses=[left,down_right]']"
+)
 
 
 def test_closure_adds_what_stages_need_in_order():
@@ -57,7 +61,7 @@ def test_pipeline_caches_resumes_and_reports(tmp_path):
     assert [s["status"] for s in first] == ["ran", "ran"]
     ev = out / first[1]["dir"].rsplit("/", 1)[-1]
     metrics = json.loads((ev / "metrics.json").read_text())
-    assert metrics["runs"] == 8 and metrics["mean"]["success_rate"] == 1.0  # closed loop works
+    assert metrics["runs"] == 2 and metrics["mean"]["success_rate"] == 1.0  # closed loop works
     report = (out / "report.md").read_text()
     assert "| **Mean** | NSER-IBVS teacher (oracle perception) |" in report
     assert "goal.png" in report and "trajectories.png" in report
