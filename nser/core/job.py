@@ -133,11 +133,25 @@ def execute(name: str, cfg: DictConfig, run: Callable[[DictConfig, Path], dict])
     return objective_value(result)
 
 
+def _override_value(arg: str) -> str | None:
+    """The value of ``key=value`` as Hydra parses it (quotes removed), or None if it does not parse."""
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+
+    try:
+        value = OverridesParser.create().parse_override(arg).value()
+    except Exception:  # noqa: BLE001 - Hydra itself reports the syntax error
+        return None
+    return value if isinstance(value, str) else None
+
+
 def _precheck_run_dir(argv: list[str]) -> None:
     """Hydra creates ``hydra.run.dir`` before the job starts; check it first for a clear message."""
     for arg in argv:
         if arg.startswith("hydra.run.dir="):
-            path = Path(arg.split("=", 1)[1])
+            value = _override_value(arg)
+            if value is None or "${" in value:  # Hydra reports bad syntax; it resolves ${...}
+                continue
+            path = Path(value)
             try:
                 path.mkdir(parents=True, exist_ok=True)
                 probe = path / f".nser-write-test-{os.getpid()}"
