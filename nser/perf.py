@@ -162,6 +162,8 @@ def _teacher(name: str, ctx: Mapping[str, Any], device: str) -> Evaluator:
         sp = SplitterPredictor(w["splitter"], device=device, mode=mode)
     else:
         sp = SplitterPredictor.from_module(SplitterModule(input_mode=mode), device, mode)
+    if mode == "full":
+        sp.full_size = None  # the paper's path: the splitter on the whole frame, at its resolution
     perception = LearnedPerception(seg, sp, intr.width)
     ctrl = TeacherController(perception, *law_args)
 
@@ -247,11 +249,12 @@ def time_evaluator(
     """Build one evaluator and time it over ``trials`` passes of ``frames`` (after warm-up)."""
     import torch
 
-    if ctx.get("threads"):
-        torch.set_num_threads(int(ctx["threads"]))
+    threads = int(ctx.get("threads") or cpu_threads())
     cuda = device.startswith("cuda")
     rss_before = _peak_rss_mb()
     ev = build_evaluator(name, ctx, device, Path(out))
+    # every evaluator gets the same threads (importing ultralytics lowers torch's to cores − 1)
+    torch.set_num_threads(threads)
     if cuda:
         torch.cuda.reset_peak_memory_stats()
     for _ in range(warmup):

@@ -171,14 +171,9 @@ STAGES: tuple[Stage, ...] = (
     Stage(
         "benchmark",
         "benchmark",
-        ("train_yolo", "train_splitter", "train_student"),
-        lambda o: [
-            f"benchmark.weights.yolo={o['train_yolo']['weights']}",
-            f"benchmark.weights.yolo_imgsz={o['train_yolo'].get('imgsz', 320)}",
-            f"benchmark.weights.splitter={_best(o, 'train_splitter')}",
-            f"benchmark.weights.{o['train_student'].get('arch', 'student')}={_best(o, 'train_student')}",
-        ],
-        "latency of the teacher paths and the students (paper Table 4)",
+        (),
+        lambda o: [],
+        "latency of the teacher paths and the students (paper Table 4; timing-only networks)",
     ),
 )
 STAGE_NAMES = tuple(s.name for s in STAGES)

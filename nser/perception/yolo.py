@@ -27,8 +27,17 @@ ARCH_YAML = "yolo11n-seg.yaml"
 
 
 def _yolo(weights: str | None):
+    import torch
+
     ensure_offline()
+    threads = torch.get_num_threads()
+    import ultralytics.utils.torch_utils as torch_utils
     from ultralytics import YOLO
+
+    # ultralytics' select_device() sets torch's threads to cores − 1 at every predict/train setup
+    # (1 on a 2-core machine, which then also slows the splitter and student after it): keep the
+    # process's own thread count (all cores, or a worker's share)
+    torch_utils.NUM_THREADS = threads
 
     disable_ultralytics_sync()
     if not weights or str(weights).endswith((".yaml", ".yml")):
