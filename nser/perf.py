@@ -116,7 +116,9 @@ def _count(model: Any, shape: tuple[int, ...]) -> float:
 
 
 def _params(model: Any) -> int:
-    return int(sum(p.numel() for p in model.parameters()))
+    from nser.models.student import count_params
+
+    return count_params(model)
 
 
 class _GateFallback:

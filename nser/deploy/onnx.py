@@ -14,13 +14,13 @@ import io
 import json
 import logging
 import os
-import tempfile
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from nser.core.errors import ConfigError, DataError
+from nser.core.io import atomic_write_bytes
 from nser.data.normalization import CommandBounds, to_pcmd
 
 OPSET = 18
@@ -48,7 +48,6 @@ def export_student_onnx(module: Any, path: str | os.PathLike, opset: int = OPSET
 
     _require_onnx()
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     net = module.net.eval().cpu()
     size = int(module.hparams.image_size)
     x = torch.zeros(1, 3, size, size)
@@ -60,35 +59,24 @@ def export_student_onnx(module: Any, path: str | os.PathLike, opset: int = OPSET
         "input": "RGB, resized to image_size², /255, ImageNet mean/std, NCHW float32",
         "output": "tanh outputs in [-1, 1]; PCMD = round(lo + (y + 1) / 2 · (hi − lo))",
     }
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.close(fd)
     for name in ("onnx_ir", "onnxscript", "torch.onnx"):
         logging.getLogger(name).setLevel(logging.WARNING)
-    try:
-        with contextlib.redirect_stdout(io.StringIO()):  # the exporter prints its progress
-            program = torch.onnx.export(
-                net,
-                (x,),
-                tmp,
-                input_names=[INPUT_NAME],
-                output_names=[OUTPUT_NAME],
-                opset_version=opset,
-                dynamo=True,
-                dynamic_shapes={"x": {0: torch.export.Dim("batch")}},
-                external_data=False,
-                verbose=False,
-            )
-        del program
-        model = onnx.load(tmp)
-        entry = model.metadata_props.add()
-        entry.key, entry.value = META_KEY, json.dumps(meta)
-        onnx.checker.check_model(model)
-        onnx.save(model, tmp)
-        os.chmod(tmp, 0o644)  # mkstemp makes 0600
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+    with contextlib.redirect_stdout(io.StringIO()):  # the exporter prints its progress
+        program = torch.onnx.export(
+            net,
+            (x,),
+            input_names=[INPUT_NAME],
+            output_names=[OUTPUT_NAME],
+            opset_version=opset,
+            dynamo=True,
+            dynamic_shapes={"x": {0: torch.export.Dim("batch")}},
+            verbose=False,
+        )
+    model = program.model_proto
+    entry = model.metadata_props.add()
+    entry.key, entry.value = META_KEY, json.dumps(meta)
+    onnx.checker.check_model(model)
+    atomic_write_bytes(path, model.SerializeToString())
     return path
 
 
