@@ -15,6 +15,9 @@ Evaluators (``benchmark.evaluators``):
 - ``teacher_oracle`` — keypoints from the twin's exact part map → IBVS (the analytic floor).
 - ``student`` / ``student_fast`` — frame → CNN → de-normalised PCMD (torch eager).
 - ``student_onnx`` / ``student_fast_onnx`` — the same network exported to ONNX, onnxruntime.
+- ``*_bf16`` (``teacher_full_bf16``, ``teacher_roi_bf16``, ``student_bf16``,
+  ``student_fast_bf16``) — the same path under torch's bf16 autocast (the students also
+  channels-last): fast on CPUs with native bf16 (AMX / AVX512-BF16), emulated and slow elsewhere.
 
 Timing does not depend on the weights, so every network falls back to an untrained instance
 built from its definition when no trained file is configured (``benchmark.weights.*``). An
@@ -48,7 +51,12 @@ EVALUATORS = (
     "student_fast",
     "student_onnx",
     "student_fast_onnx",
+    "teacher_full_bf16",
+    "teacher_roi_bf16",
+    "student_bf16",
+    "student_fast_bf16",
 )
+BF16 = "_bf16"  # suffix: the same evaluator under bf16 autocast (nser.core.precision)
 PAPER_TEACHER = "teacher_full"
 
 
@@ -151,12 +159,13 @@ def _teacher(name: str, ctx: Mapping[str, Any], device: str) -> Evaluator:
 
         return Evaluator(name, step, 0, 0.0, {"perception": "twin ground truth (oracle)"})
 
+    from nser.core.precision import inference_autocast
     from nser.models.splitter import SplitterModule
     from nser.perception.learned import LearnedPerception
     from nser.perception.splitter import SplitterPredictor
     from nser.perception.yolo import YoloSegmenter
 
-    mode = "full" if name == "teacher_full" else "roi"
+    mode = "full" if name.removesuffix(BF16) == "teacher_full" else "roi"
     yolo_dev = "cpu" if device == "cpu" else "0"
     imgsz = int(w.get("yolo_imgsz", 640))
     seg = _GateFallback(YoloSegmenter(w.get("yolo"), imgsz=imgsz, device=yolo_dev))
@@ -169,9 +178,12 @@ def _teacher(name: str, ctx: Mapping[str, Any], device: str) -> Evaluator:
     perception = LearnedPerception(seg, sp, intr.width)
     ctrl = TeacherController(perception, *law_args)
 
+    precision = "bf16" if name.endswith(BF16) else "fp32"
+
     def step(f: BenchFrame) -> np.ndarray:
         seg.gt = f.part > 0
-        return ctrl(Observation(0.0, f.rgb)).pcmd
+        with inference_autocast(precision, device):
+            return ctrl(Observation(0.0, f.rgb)).pcmd
 
     yolo_net = seg.segmenter.model.model
     h, wd = intr.height, intr.width
@@ -190,6 +202,7 @@ def _teacher(name: str, ctx: Mapping[str, Any], device: str) -> Evaluator:
         "splitter_input": list(sp_side),
         "splitter_params": _params(sp.module.net),
         "splitter_gflops": gf_split,
+        "precision": precision,
         "_fallback": seg,
     }
     params = info["yolo_params"] + info["splitter_params"]
@@ -219,7 +232,10 @@ def _student(name: str, ctx: Mapping[str, Any], device: str, out: Path) -> Evalu
         info["runtime"] = "onnxruntime CPUExecutionProvider"
     else:
         runner = module.to(device).eval()
-        info["runtime"] = f"torch eager ({device})"
+        precision = runner.set_inference_precision("bf16" if name.endswith(BF16) else "fp32")
+        layout = ", channels-last" if precision == "bf16" else ""
+        info["runtime"] = f"torch eager ({device}, {precision}{layout})"
+        info["precision"] = precision
 
     def step(f: BenchFrame) -> np.ndarray:
         return runner.predict_pcmd(f.rgb)

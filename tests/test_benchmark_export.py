@@ -93,7 +93,7 @@ def test_latency_benchmark(tmp_path):
     out = tmp_path / "bench"
     r = run_job(
         "benchmark",
-        "benchmark.evaluators=[teacher_roi,teacher_oracle,student_fast,student_fast_onnx]",
+        "benchmark.evaluators=[teacher_roi,teacher_oracle,student_fast,student_fast_onnx,student_fast_bf16]",
         "benchmark.trials=2",
         "benchmark.warmup=1",
         "benchmark.frames=2",
@@ -115,6 +115,9 @@ def test_latency_benchmark(tmp_path):
         assert res["n"] == 4 and res["min_ms"] <= res["median_ms"] <= res["max_ms"]
         assert res["peak_rss_mb"] > 0
     assert ev["student_fast"]["params"] == 454_219
+    assert (
+        ev["student_fast"]["precision"] == "fp32" and ev["student_fast_bf16"]["precision"] == "bf16"
+    )
     assert ev["teacher_oracle"]["params"] == 0
     # the untrained YOLO finds nothing: the ROI teacher split the true mask on every timed frame
     assert ev["teacher_roi"]["mask_fallbacks"] == ev["teacher_roi"]["frames_timed"] == 4

@@ -1,6 +1,7 @@
 # Paper Table 4: per-frame latency, frame in → PCMD out, over the same twin frames.
 mode: latency
-evaluators: [teacher_full, teacher_roi, teacher_oracle, student, student_fast, student_onnx, student_fast_onnx]
+evaluators: [teacher_full, teacher_roi, teacher_oracle, student, student_fast, student_onnx, student_fast_onnx,
+             teacher_full_bf16, teacher_roi_bf16, student_bf16, student_fast_bf16]   # *_bf16: bf16 autocast
 devices: [cpu, cuda]     # cuda runs where torch sees a GPU (recorded as skipped otherwise)
 trials: 30               # timed passes over the frames (the paper: 30 trials)
 warmup: 3                # untimed passes first

@@ -3,3 +3,4 @@ name: student
 label: student
 checkpoint: ${oc.select:ckpt,null}
 device: cpu
+precision: auto      # fp32 | bf16 | auto (bf16 on CPUs with native bf16: AMX / AVX512-BF16)

@@ -4,4 +4,4 @@ defaults:
   - _self_
 accelerator: auto
 devices: auto
-precision: 16-mixed
+precision: auto       # 16-mixed on CUDA; on a CPU as trainer=cpu

@@ -91,7 +91,16 @@ def machine_info() -> dict[str, Any]:
         "python": platform.python_version(),
         "cpu_count": os.cpu_count(),
         "cpu": cpu,
+        "native_bf16_cpu": _native_bf16(),
     }
+
+
+def _native_bf16() -> bool | None:
+    try:
+        from nser.core.precision import native_bf16_cpu
+    except ImportError:  # torch missing: machine info must not fail
+        return None
+    return native_bf16_cpu()
 
 
 def objective_value(result: dict) -> float | None:

@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from nser.core.errors import DataError
+from nser.core.errors import ConfigError, DataError
 from nser.flight.controllers import Decision
 from nser.geometry.camera import Intrinsics
 from nser.perception.base import Observation
@@ -40,9 +40,15 @@ class StudentController:
             raise DataError(
                 f"student checkpoint {ckpt} does not exist; train one with `python -m nser.train experiment=student_pretrain_sim`."
             )
+        precision = str(cfg.get("precision", "auto"))
         if str(ckpt).endswith(".onnx"):
             from nser.deploy.onnx import OnnxStudent
 
+            if precision == "bf16":
+                raise ConfigError(
+                    f"controller.precision=bf16 applies to torch checkpoints; {ckpt} is an ONNX "
+                    "file (fp32, onnxruntime): use controller.precision=auto or fp32."
+                )
             return cls(OnnxStudent(ckpt))
         try:
             module = StudentModule.load_from_checkpoint(
@@ -52,6 +58,7 @@ class StudentController:
             raise DataError(
                 f"{ckpt} is not a student checkpoint of this project ({type(exc).__name__}: {exc}); it comes from `python -m nser.train experiment=student_pretrain_sim`."
             ) from exc
+        module.set_inference_precision(precision)
         return cls(module)
 
     def reset(self) -> None:

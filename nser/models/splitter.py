@@ -190,6 +190,7 @@ class SplitterLoss(nn.Module):
         weights: Mapping[str, float] | None = None,
     ) -> dict[str, Tensor]:
         w = dict(weights) if weights is not None else LossSchedule().final()
+        logits = logits.float()  # the terms in fp32 also under bf16/fp16 mixed precision
         m = mask[:, 0].to(logits.dtype)
         tgt = target.to(logits.dtype)
         lf, lb = logits[:, 0], logits[:, 1]

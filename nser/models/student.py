@@ -56,6 +56,10 @@ class StudentNet(nn.Module):
     first two), global average pooling, Linear 512→256-GELU-Linear 256→3-tanh.
     """
 
+    # oneDNN on CPU trains it fastest in the default (NCHW) layout: batch 32 at 224², 2 cores,
+    # fp32 5.8 s vs 6.6 channels-last, bf16 1.75 s vs 3.4 (inference is faster channels-last)
+    train_channels_last = False
+
     def __init__(self) -> None:
         super().__init__()
         self.features = nn.Sequential(
@@ -123,6 +127,9 @@ class StudentFast(nn.Module):
     """
 
     STAGES: tuple[tuple[int, int], ...] = ((64, 3), (128, 3), (256, 2), (512, 1))
+    # depthwise convs train ≈ 1.5× faster channels-last on oneDNN CPUs (fp32, batch 16 at 224²,
+    # 2 cores: 26 vs 39 ms an image; bf16 gains nothing here: 37–39 ms)
+    train_channels_last = True
 
     def __init__(self, k: int = 5) -> None:
         super().__init__()
@@ -225,10 +232,23 @@ class StudentModule(L.LightningModule):
         self.loss_fn = nn.MSELoss()
         self.register_buffer("bound_lo", torch.tensor(b.lo, dtype=torch.float32), persistent=False)
         self.register_buffer("bound_hi", torch.tensor(b.hi, dtype=torch.float32), persistent=False)
+        self.inference_precision = "fp32"
+        self.channels_last = False
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """Normalised commands in [−1, 1], shape (N, 3)."""
+        if self.channels_last:
+            x = x.contiguous(memory_format=torch.channels_last)
         return self.net(x)
+
+    def set_layout(self, channels_last: bool) -> None:
+        """Memory layout of the network's weights and of the inputs :meth:`forward` passes on."""
+        self.net.to(memory_format=torch.channels_last if channels_last else torch.contiguous_format)
+        self.channels_last = bool(channels_last)
+
+    def on_fit_start(self) -> None:
+        """Train in each network's fastest memory layout (``train_channels_last``)."""
+        self.set_layout(self.net.train_channels_last)
 
     def to_pcmd(self, y: torch.Tensor) -> torch.Tensor:
         """Normalised outputs → integer-valued PCMD (float tensor) with this model's bounds."""
@@ -236,7 +256,7 @@ class StudentModule(L.LightningModule):
 
     def training_step(self, batch, batch_idx: int) -> torch.Tensor:
         x, y = batch[0], batch[1]
-        loss = self.loss_fn(self(x), y)
+        loss = self.loss_fn(self(x).float(), y)
         self.log("train/loss", loss, on_step=True, on_epoch=False, prog_bar=True)
         self.log("train/loss_epoch", loss, on_step=False, on_epoch=True, batch_size=len(x))
         return loss
@@ -244,7 +264,7 @@ class StudentModule(L.LightningModule):
     def _evaluate(self, batch, prefix: str) -> torch.Tensor:
         x, y = batch[0], batch[1]
         n = len(x)
-        y_hat = self(x)
+        y_hat = self(x).float()
         loss = self.loss_fn(y_hat, y)
         cmd = batch[2].float() if len(batch) > 2 else self.to_pcmd(y)
         err = (self.to_pcmd(y_hat) - cmd).abs()  # (N, 3) in PCMD percent
@@ -270,20 +290,34 @@ class StudentModule(L.LightningModule):
             self.parameters(), lr=self.hparams.lr, weight_decay=self.hparams.weight_decay
         )
 
+    def set_inference_precision(self, precision: str = "auto") -> str:
+        """Run :meth:`predict_pcmd` in ``fp32`` or ``bf16`` (``auto``: bf16 on CPUs with native
+        bf16, see :mod:`nser.core.precision`), channels-last, where oneDNN's batch-1 convolutions
+        are fastest (2 cores: paper student bf16 12.6 vs 21 ms, fp32 43 vs 45; student_fast bf16
+        7.9 vs 11.2, fp32 9.8 vs 12.2). Returns the precision chosen."""
+        from nser.core.precision import resolve_inference_precision
+
+        chosen = resolve_inference_precision(precision, str(self.device))
+        self.set_layout(channels_last=True)
+        self.inference_precision = chosen
+        return chosen
+
     @torch.inference_mode()
     def predict_pcmd(self, rgb: np.ndarray) -> np.ndarray:
         """One RGB uint8 frame (H, W, 3) → integer PCMD (roll, pitch, yaw), shape (3,).
 
         Same preprocessing as training (:func:`nser.data.student_data.preprocess`), eval-mode
-        batch norm, this checkpoint's bounds.
+        batch norm, this checkpoint's bounds, :attr:`inference_precision` (fp32 by default).
         """
+        from nser.core.precision import inference_autocast
         from nser.data.student_data import preprocess
 
         was_training = self.training
         self.eval()
         try:
             x = preprocess(rgb, self.hparams.image_size).unsqueeze(0).to(self.device)
-            y = self(x)[0]
+            with inference_autocast(self.inference_precision, str(self.device)):
+                y = self(x)[0].float()
         finally:
             self.train(was_training)
         return self.to_pcmd(y).cpu().numpy().astype(np.int64)

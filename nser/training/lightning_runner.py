@@ -18,6 +18,7 @@ import lightning as L
 from lightning.pytorch.callbacks import EarlyStopping, LearningRateMonitor, ModelCheckpoint
 
 from nser.core.errors import ConfigError
+from nser.core.precision import resolve_train_precision
 from nser.training.tracking import build_loggers, finish_loggers, patch_lightning_ddp_for_hydra
 
 log = logging.getLogger(__name__)
@@ -130,13 +131,16 @@ def fit(
     if str(strategy) in STRATEGIES_SUBPROCESS:
         # ranks > 0 re-run this job alone, not the whole command line (multirun, sweeps)
         patch_lightning_ddp_for_hydra(str(cfg.get("entry_module", "nser.train")))
+    precision = resolve_train_precision(t.get("precision", "32-true"), t.get("accelerator", "auto"))
+    if str(t.get("precision")) == "auto":
+        log.info("trainer.precision=auto -> %s", precision)
     trainer = L.Trainer(
         accelerator=t.get("accelerator", "auto"),
         devices=t.get("devices", "auto"),
         strategy=strategy,
         num_nodes=int(t.get("num_nodes", 1)),
         sync_batchnorm=bool(t.get("sync_batchnorm", False)),
-        precision=t.get("precision", "32-true"),
+        precision=precision,
         max_epochs=int(t["max_epochs"]),
         min_epochs=int(t.get("min_epochs", 1)),
         limit_train_batches=t.get("limit_train_batches", 1.0),
@@ -185,6 +189,7 @@ def fit(
         "best_score": best,
         "epochs": epochs,
         "strategy": str(strategy),
+        "precision": str(precision),
         "world_size": int(trainer.world_size),
         "metrics": metrics,
         "objective": best,

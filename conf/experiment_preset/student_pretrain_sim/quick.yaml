@@ -7,4 +7,5 @@ data:
 model:
   arch: student_fast
 trainer:
+  precision: 32-true     # student_fast trains fastest in fp32 channels-last (bf16 gains nothing)
   max_epochs: 6

@@ -1,0 +1,67 @@
+"""Precision choice (nser.core.precision) and the bf16 student path."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from nser.core import precision as P
+from nser.core.errors import ConfigError
+from nser.models.student import StudentModule
+
+
+def test_train_precision_auto(monkeypatch):
+    assert P.resolve_train_precision("32-true", "cpu") == "32-true"
+    assert P.resolve_train_precision("bf16-mixed", "cpu") == "bf16-mixed"
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
+    monkeypatch.setattr(P, "native_bf16_cpu", lambda: True)
+    assert P.resolve_train_precision("auto", "cpu") == "bf16-mixed"
+    assert P.resolve_train_precision("auto", "auto") == "bf16-mixed"
+    monkeypatch.setattr(P, "native_bf16_cpu", lambda: False)
+    assert P.resolve_train_precision("auto", "cpu") == "32-true"
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: True)
+    assert P.resolve_train_precision("auto", "auto") == "16-mixed"
+    assert P.resolve_train_precision("auto", "gpu") == "16-mixed"
+
+
+def test_inference_precision(monkeypatch):
+    monkeypatch.setattr(P, "native_bf16_cpu", lambda: True)
+    assert P.resolve_inference_precision("auto", "cpu") == "bf16"
+    assert P.resolve_inference_precision("auto", "cuda:0") == "fp32"
+    assert P.resolve_inference_precision("fp32", "cpu") == "fp32"
+    monkeypatch.setattr(P, "native_bf16_cpu", lambda: False)
+    assert P.resolve_inference_precision("auto", "cpu") == "fp32"
+    assert P.resolve_inference_precision("bf16", "cpu") == "bf16"  # asked for: emulated
+    with pytest.raises(ConfigError, match="fp16.*'auto', 'fp32', 'bf16'"):
+        P.resolve_inference_precision("fp16", "cpu")
+
+
+def test_student_bf16_matches_fp32():
+    """bf16 + channels-last gives the fp32 integer commands within one PCMD unit."""
+    torch.manual_seed(0)
+    m = StudentModule(arch="student_fast", bounds="real").eval()
+    with torch.no_grad():  # spread the untrained outputs over the whole tanh range
+        m.net.head[-2].weight.mul_(40.0)
+    rng = np.random.default_rng(0)
+    frames = [rng.integers(0, 256, (90, 160, 3), dtype=np.uint8) for _ in range(12)]
+    ref0 = np.array([m.predict_pcmd(f) for f in frames])  # fp32, default layout
+    assert m.set_inference_precision("fp32") == "fp32"
+    ref = np.array([m.predict_pcmd(f) for f in frames])
+    assert np.abs(ref - ref0).max() <= 1  # the layout changes the sums' order only
+    assert np.abs(ref).max() >= 10  # the check is not about near-zero outputs
+    assert m.set_inference_precision("bf16") == "bf16"
+    assert m.net.stem[0].weight.is_contiguous(memory_format=torch.channels_last)
+    got = np.array([m.predict_pcmd(f) for f in frames])
+    assert got.dtype == np.int64 and np.abs(got - ref).max() <= 1
+    m.set_inference_precision("fp32")
+    assert np.array_equal(np.array([m.predict_pcmd(f) for f in frames]), ref)
+
+
+def test_onnx_controller_rejects_bf16(tmp_path):
+    from nser.flight.student_controller import StudentController
+
+    fake = tmp_path / "s.onnx"
+    fake.write_bytes(b"not read")
+    with pytest.raises(ConfigError, match="controller.precision=bf16"):
+        StudentController.from_config({"checkpoint": str(fake), "precision": "bf16"}, None)
