@@ -22,6 +22,7 @@ from nser.core.errors import ConfigError, DataError, check_choice, check_range
 from nser.core.io import atomic_dir, remove_stale_temporaries
 from nser.core.job import cli, parallel, to_container
 from nser.data.runs import RunWriter, check_run, spec_hash, write_dataset_yaml
+from nser.flight.disturbance import CommandDisturbance, DisturbanceConfig
 from nser.sim.drone import DroneParams, DroneState, KinematicDrone
 from nser.sim.textures import CARPET_STYLES
 from nser.sim.trajectories import TRAJECTORIES, follow, make_waypoints, reached
@@ -39,23 +40,25 @@ def teacher_specs(g: Mapping, t: Mapping) -> list[dict]:
 
     specs = []
     n, n_val = int(t["runs_per_pose"]), int(t.get("val_runs_per_pose", 0))
+    dist = DisturbanceConfig.from_config(t.get("disturbance"))
     for pose in t["poses"]:
         for k in range(n):
-            specs.append(
-                {
-                    "name": f"teacher_{pose}_{k:03d}",
-                    "split": "val" if k >= n - n_val else "train",
-                    "kind": "teacher",
-                    "pose": str(pose),
-                    "seed": run_seed(int(g["seed"]), str(pose), k),
-                    "gimbal_deg": float(list(t["gimbals"])[k % len(t["gimbals"])]),
-                    "quality": str(list(t["qualities"])[k % len(t["qualities"])]),
-                    "image_format": str(g["image_format"]),
-                    "table_format": str(g["table_format"]),
-                    "randomize_carpet": bool(g.get("randomize_carpet", False)),
-                    "distractors": int(g.get("distractors", 0)),
-                }
-            )
+            spec = {
+                "name": f"teacher_{pose}_{k:03d}",
+                "split": "val" if k >= n - n_val else "train",
+                "kind": "teacher",
+                "pose": str(pose),
+                "seed": run_seed(int(g["seed"]), str(pose), k),
+                "gimbal_deg": float(list(t["gimbals"])[k % len(t["gimbals"])]),
+                "quality": str(list(t["qualities"])[k % len(t["qualities"])]),
+                "image_format": str(g["image_format"]),
+                "table_format": str(g["table_format"]),
+                "randomize_carpet": bool(g.get("randomize_carpet", False)),
+                "distractors": int(g.get("distractors", 0)),
+            }
+            if dist.active and spec["split"] == "train":  # (clean runs keep their old hashes)
+                spec["disturbance"] = {"std": list(dist.std), "hold_steps": dist.hold_steps}
+            specs.append(spec)
     return specs
 
 
@@ -199,13 +202,22 @@ def _teacher_flight(spec: dict, twin: Twin, cfg: dict, writer: RunWriter) -> dic
             {
                 "valid": bool(d.valid),
                 "error_px": row["ctrl_error_px"],
-                **{k: row[k] for k in row if k.startswith(("kp_", "goal_"))},
+                **{k: row[k] for k in row if k.startswith(("kp_", "goal_", "sent_"))},
             }
         )
         writer.add(fr.rgb, fr.part, r)
 
+    dist = DisturbanceConfig.from_config(spec.get("disturbance"))
     res = fly(
-        backend, ctrl, goal, flight, spec["pose"], spec["seed"], on_frame=record, record_rgb=True
+        backend,
+        ctrl,
+        goal,
+        flight,
+        spec["pose"],
+        spec["seed"],
+        on_frame=record,
+        record_rgb=True,
+        disturbance=CommandDisturbance(dist, spec["seed"] + 1) if dist.active else None,
     )
     st = res.start
     return {

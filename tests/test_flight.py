@@ -142,3 +142,41 @@ def test_evaluate_job_writes_metrics_table_and_plots(tmp_path):
 def test_unknown_eval_pose(tmp_path):
     res = run_job("evaluate", "eval.poses=[sideways]", f"hydra.run.dir={tmp_path}")
     assert res.returncode == 2 and "sideways" in res.stderr
+
+
+def test_disturbance_is_piecewise_constant_reproducible_and_clamped():
+    from nser.core.errors import ConfigError
+    from nser.flight.disturbance import CommandDisturbance, DisturbanceConfig
+
+    cfg = DisturbanceConfig.from_config({"std": [6, 3, 8], "hold_steps": 4})
+    a, b = CommandDisturbance(cfg, 7), CommandDisturbance(cfg, 7)
+    zero = np.zeros(3, np.int64)
+    sa = np.array([a(zero) for _ in range(40)])
+    assert np.array_equal(sa, np.array([b(zero) for _ in range(40)]))
+    assert sa.dtype == np.int64 and (sa[:4] == sa[0]).all() and not (sa == sa[0]).all()
+    assert np.abs(sa).max(axis=0)[2] > np.abs(sa).max(axis=0)[1]  # per-axis std
+    big = CommandDisturbance(DisturbanceConfig((500.0, 0.0, 0.0), 1), 0)
+    assert all(abs(big(np.array([90, 0, 0]))[0]) <= 100 for _ in range(20))
+    assert not DisturbanceConfig.from_config(None).active
+    with pytest.raises(ConfigError, match="disturbance.std"):
+        DisturbanceConfig.from_config({"std": [1, -1, 0]})
+    with pytest.raises(ConfigError, match="hold_steps"):
+        DisturbanceConfig.from_config({"std": [1, 1, 1], "hold_steps": 0})
+
+
+def test_disturbed_teacher_flight_still_converges_and_logs_both_commands():
+    """DART data collection: the sent command is noisy, the recorded one is the teacher's."""
+    from nser.flight.disturbance import CommandDisturbance, DisturbanceConfig
+
+    cfg = _resolve(job_config("fly", "camera.width=320", "camera.height=180"))
+    s = build_session(cfg)
+    noise = CommandDisturbance(DisturbanceConfig((6.0, 3.0, 8.0), 5), seed=3)
+    try:
+        res = fly(s.backend, s.controller, s.goal, cfg["flight"], "left", 1, disturbance=noise)
+    finally:
+        s.backend.close()
+    df = pd.DataFrame(res.rows)
+    assert res.status == "hard", res.status
+    sent = df[["sent_roll", "sent_pitch", "sent_yaw"]].to_numpy()
+    cmd = df[["cmd_roll", "cmd_pitch", "cmd_yaw"]].to_numpy()
+    assert (sent != cmd).any(axis=1).mean() > 0.5

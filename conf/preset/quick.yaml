@@ -8,6 +8,8 @@ generate:
   teacher:
     runs_per_pose: 3
     val_runs_per_pose: 1
+    disturbance:       # DART on the train runs: the student then sees where its own errors lead
+      std: [6, 3, 8]   #   (8 poses × 2 runs: 16/16 student landings vs 38–100 % without; README)
 eval:
   runs_per_pose: 2
 label:

@@ -55,11 +55,15 @@ def fly(
     video: Path | None = None,
     on_frame: Callable[[Observation, Any, dict], None] | None = None,
     record_rgb: bool = False,
+    disturbance: Callable[[np.ndarray], np.ndarray] | None = None,
 ) -> FlightResult:
     """Fly one closed-loop flight from start pose ``pose``; returns per-frame rows and status.
 
     ``on_frame(obs, decision, row)`` is called for every processed frame (recording);
     ``record_rgb`` makes the backend render colour even if the controller does not need it.
+    ``disturbance`` (data collection in the twin, :mod:`nser.flight.disturbance`) maps the
+    controller's command to the one sent; rows keep the controller's as ``cmd_*`` and add the
+    sent one as ``sent_*``; termination judges the controller's own commands.
     """
     term = Termination(
         TerminationConfig(**dict(flight["termination"])),
@@ -85,7 +89,8 @@ def fly(
         while status is None:
             obs = backend.observe(rgb=need_rgb)
             d = controller(obs)
-            backend.send(d.pcmd, duration)
+            sent = d.pcmd if disturbance is None else disturbance(d.pcmd)
+            backend.send(sent, duration)
             mon = monitor(obs) if monitor is not None else None
             kp_m = mon.keypoints if mon is not None else d.keypoints
             err_m = None if kp_m is None else float(np.linalg.norm((goal - kp_m).reshape(-1)))
@@ -124,6 +129,8 @@ def fly(
                 **_kp_cols("kp_", kp_m),
                 **_kp_cols("goal_", goal),
             }
+            if disturbance is not None:
+                row.update({f"sent_{a}": int(v) for a, v in zip(("roll", "pitch", "yaw"), sent)})
             rows.append(row)
             if writer is not None:
                 writer.write(obs.rgb, kp_m, goal, row)

@@ -270,6 +270,9 @@ class SplitterModule(L.LightningModule):
         self.iou_front = BinaryJaccardIndex()
         self.iou_back = BinaryJaccardIndex()
         self.partition_error = MeanMetric()
+        # Lightning's model summary then shows input/output shapes and the FLOPs a frame
+        side = (roi_size, roi_size) if input_mode == "roi" else tuple(full_size or (360, 640))
+        self.example_input_array = (torch.zeros(1, 3, *side), torch.zeros(1, 1, *side))
 
     def forward(self, image: Tensor, mask: Tensor) -> Tensor:
         return self.net(torch.cat([image, mask.to(image.dtype)], dim=1))

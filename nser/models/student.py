@@ -234,6 +234,8 @@ class StudentModule(L.LightningModule):
         self.register_buffer("bound_hi", torch.tensor(b.hi, dtype=torch.float32), persistent=False)
         self.inference_precision = "fp32"
         self.channels_last = False
+        # Lightning's model summary then shows input/output shapes and the FLOPs a frame
+        self.example_input_array = torch.zeros(1, 3, image_size, image_size)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """Normalised commands in [−1, 1], shape (N, 3)."""
