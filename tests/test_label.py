@@ -41,7 +41,9 @@ def test_teacher_flights_record_frames_and_commands(teacher_runs):
         assert df["cmd_yaw"].abs().max() > 0 and df["valid"].all()
         # the quick preset flies train runs with DART noise: the label is the teacher's command
         sent = df[["sent_roll", "sent_pitch", "sent_yaw"]].to_numpy()
-        assert (sent != df[["cmd_roll", "cmd_pitch", "cmd_yaw"]].to_numpy()).any(axis=1).mean() > 0.5
+        assert (sent != df[["cmd_roll", "cmd_pitch", "cmd_yaw"]].to_numpy()).any(
+            axis=1
+        ).mean() > 0.5
         assert len(list((run / "images").glob("*.jpg"))) == len(df)
 
 

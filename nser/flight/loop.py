@@ -130,7 +130,12 @@ def fly(
                 **_kp_cols("goal_", goal),
             }
             if disturbance is not None:
-                row.update({f"sent_{a}": int(v) for a, v in zip(("roll", "pitch", "yaw"), sent)})
+                row.update(
+                    {
+                        f"sent_{a}": int(v)
+                        for a, v in zip(("roll", "pitch", "yaw"), sent, strict=True)
+                    }
+                )
             rows.append(row)
             if writer is not None:
                 writer.write(obs.rgb, kp_m, goal, row)
