@@ -62,9 +62,25 @@ def teacher_specs(g: Mapping, t: Mapping) -> list[dict]:
     return specs
 
 
-def run_specs(g: Mapping) -> list[dict]:
-    """The deterministic list of runs to generate: perception flights, train and val splits."""
+def run_specs(g: Mapping, sim: Mapping | None = None) -> list[dict]:
+    """The deterministic list of runs to generate: perception flights, train and val splits
+    (``sim``: its start poses and goal, for ``trajectory=envelope``)."""
     rng = np.random.default_rng(int(g["seed"]))
+    envelope = {}
+    if str(g["trajectory"]) == "envelope":
+        if sim is None:
+            raise ConfigError("generate.trajectory=envelope needs the sim's poses and goal.")
+        envelope = {
+            "starts": [
+                [float(p["x"]), float(p["y"]), math.radians(float(p["yaw_deg"]))]
+                for p in sim["poses"].values()
+            ],
+            "goal": [
+                float(sim["goal"]["x"]),
+                float(sim["goal"]["y"]),
+                math.radians(float(sim["goal"]["yaw_deg"])),
+            ],
+        }
     specs = []
     for split, n in (("train", int(g["train_runs"])), ("val", int(g["val_runs"]))):
         for i in range(n):
@@ -85,6 +101,7 @@ def run_specs(g: Mapping) -> list[dict]:
                 "table_format": str(g["table_format"]),
                 "randomize_carpet": bool(g.get("randomize_carpet", False)),
                 "distractors": int(g.get("distractors", 0)),
+                **envelope,
             }
             specs.append(spec)
     return specs
@@ -125,7 +142,13 @@ def _perception_flight(
 ) -> dict:
     """A scripted / randomised flight around the car, recorded every ``record_every`` steps."""
     wps = make_waypoints(
-        spec["trajectory"], rng, max(3, spec["frames"] // 6), params.altitude, spec["gimbal_deg"]
+        spec["trajectory"],
+        rng,
+        max(3, spec["frames"] // 6),
+        params.altitude,
+        spec["gimbal_deg"],
+        starts=[tuple(p) for p in spec.get("starts", ())],
+        goal=tuple(spec["goal"]) if "goal" in spec else None,
     )
     start = wps[0]
     drone = KinematicDrone(
@@ -297,7 +320,7 @@ def run(cfg: DictConfig, out: Path) -> dict:
             )
         for gd in g.teacher.gimbals:
             check_range("generate.teacher.gimbals", float(gd), *GIMBAL_RANGE_DEG)
-    specs = teacher_specs(g, g.teacher) if teacher else run_specs(g)
+    specs = teacher_specs(g, g.teacher) if teacher else run_specs(g, cfg.sim)
     todo, skipped = [], []
     for spec in specs:
         d = runs_dir / spec["name"]

@@ -4,6 +4,7 @@ tiny twin data, offline; clear errors for missing data and checkpoints."""
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -111,3 +112,34 @@ def test_learned_perception_checkpoint_errors(tmp_path):
         f"hydra.run.dir={tmp_path / 'b'}",
     )
     assert res.returncode == 2 and "experiment=splitter_sim" in res.stderr
+
+
+def test_yolo_extra_runs_listing(tmp_path):
+    """data.extra_runs: every n-th frame of the extra roots' train runs joins YOLO's train list."""
+    import yaml
+
+    from nser.core.errors import ConfigError, DataError
+    from nser.training.tasks import with_extra_runs
+
+    root = tmp_path / "perc"
+    root.mkdir()
+    (root / "dataset.yaml").write_text(
+        yaml.safe_dump({"path": str(root), "train": ["a/images"], "val": ["b/images"]})
+    )
+    extra = tmp_path / "teach"
+    for name, split in (("t0", "train"), ("t1", "val")):
+        (extra / "runs" / name / "images").mkdir(parents=True)
+        (extra / "runs" / name / "meta.json").write_text(json.dumps({"split": split}))
+        for i in range(10):
+            (extra / "runs" / name / "images" / f"{i:06d}.jpg").write_bytes(b"")
+    out = tmp_path / "out"
+    out.mkdir()
+    doc = yaml.safe_load(with_extra_runs(root, [str(extra)], 4, out).read_text())
+    assert doc["val"] == ["b/images"] and doc["train"][0] == "a/images"
+    listed = Path(doc["train"][1]).read_text().split()
+    assert [Path(p).name for p in listed] == ["000000.jpg", "000004.jpg", "000008.jpg"]
+    assert all("/t0/" in p for p in listed)  # val runs of the extra roots stay out
+    with pytest.raises(DataError, match="holds no runs"):
+        with_extra_runs(root, [str(tmp_path / "nothing")], 4, out)
+    with pytest.raises(ConfigError, match="extra_stride"):
+        with_extra_runs(root, [str(extra)], 0, out)

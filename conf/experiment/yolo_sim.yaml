@@ -4,6 +4,8 @@ task: yolo
 experiment_name: yolo_sim
 data:
   root: data/twin/default
+  extra_runs: []         # more run folders to train on (e.g. teacher flights: the views met in flight)
+  extra_stride: 16       # every n-th frame of their train runs
 yolo:
   weights: null          # null: build from yolo11n-seg.yaml (offline); or a .pt file to start from
   imgsz: 320

@@ -9,13 +9,14 @@ its gimbal pitch (h / tan θ), heading at the car with a random offset.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
 from nser.core.errors import check_choice
 
-TRAJECTORIES = ("random", "orbit", "mixed")
+TRAJECTORIES = ("random", "orbit", "mixed", "envelope")
 
 
 @dataclass(frozen=True)
@@ -69,10 +70,55 @@ def orbit_waypoints(
     return out
 
 
-def make_waypoints(
-    kind: str, rng: np.random.Generator, n: int, altitude: float, gimbal_deg: float
+def approach_waypoints(
+    rng: np.random.Generator,
+    n: int,
+    starts: Sequence[tuple[float, float, float]],
+    goal: tuple[float, float, float],
+    max_radius: float = 2.3,
 ) -> list[Waypoint]:
+    """From a jittered flight start pose round the car to the goal pose, facing the car: the
+    views the teacher and the student meet in flight (e.g. the far, small car of the up poses).
+
+    Radius and bearing are interpolated (the short way round), with noise, so the path orbits
+    the car as the teacher's flights do instead of crossing it."""
+    sx, sy, syaw = starts[int(rng.integers(len(starts)))]
+    sx, sy = sx + rng.normal(0, 0.15), sy + rng.normal(0, 0.15)
+    r0, p0 = math.hypot(sx, sy), math.atan2(sy, sx)
+    r1, p1 = math.hypot(goal[0], goal[1]), math.atan2(goal[1], goal[0])
+    dp = math.atan2(math.sin(p1 - p0), math.cos(p1 - p0))
+    off0 = math.atan2(math.sin(syaw - (p0 + math.pi)), math.cos(syaw - (p0 + math.pi)))
+    out = []
+    for k in range(n):
+        t = k / max(n - 1, 1)
+        phi = p0 + t * dp + (rng.normal(0, 0.12) if 0 < k < n - 1 else 0.0)
+        r = float(np.clip(r0 + t * (r1 - r0) + rng.normal(0, 0.1), 0.35, max_radius))
+        yaw = phi + math.pi + (1 - t) * off0 + math.radians(rng.uniform(-10, 10))
+        out.append(
+            Waypoint(r * math.cos(phi), r * math.sin(phi), math.atan2(math.sin(yaw), math.cos(yaw)))
+        )
+    return out
+
+
+def make_waypoints(
+    kind: str,
+    rng: np.random.Generator,
+    n: int,
+    altitude: float,
+    gimbal_deg: float,
+    starts: Sequence[tuple[float, float, float]] = (),
+    goal: tuple[float, float, float] | None = None,
+) -> list[Waypoint]:
+    """Waypoints of one perception flight: ``random`` viewpoints, an ``orbit``, ``mixed`` (one of
+    the two), or ``envelope``: one of orbit / random / an approach from one of the flight start
+    poses ``starts`` to the ``goal`` (:func:`approach_waypoints`), each a third of the runs."""
     check_choice("generate.trajectory", kind, TRAJECTORIES)
+    if kind == "envelope":
+        if not starts or goal is None:
+            raise ValueError("trajectory 'envelope' needs the flight start poses and the goal")
+        kind = ("orbit", "random", "approach")[int(rng.integers(3))]
+        if kind == "approach":
+            return approach_waypoints(rng, n, starts, goal)
     if kind == "mixed":
         kind = "orbit" if rng.random() < 0.5 else "random"
     return (orbit_waypoints if kind == "orbit" else random_waypoints)(rng, n, altitude, gimbal_deg)

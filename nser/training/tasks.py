@@ -10,7 +10,8 @@ import cv2
 import numpy as np
 import yaml
 
-from nser.core.errors import DataError
+from nser.core.errors import ConfigError, DataError
+from nser.core.io import atomic_write_text
 
 log = logging.getLogger(__name__)
 
@@ -67,12 +68,45 @@ def evaluate_segmenter(
     }
 
 
+def with_extra_runs(root: str | Path, extra: list[str], stride: int, out: Path) -> Path:
+    """``root``'s dataset yaml plus every ``stride``-th frame of the train runs under each
+    ``extra`` root (e.g. teacher flights: the views the learned teacher meets in flight), as a
+    new yaml in ``out``; the val split stays ``root``'s."""
+    import json
+
+    if stride < 1:
+        raise ConfigError(f"data.extra_stride={stride!r} must be an integer >= 1.")
+    doc = yaml.safe_load(dataset_yaml(root).read_text())
+    images: list[str] = []
+    for r in extra:
+        runs = sorted(Path(r, "runs").glob("*/meta.json"))
+        if not runs:
+            raise DataError(
+                f"data.extra_runs: {r} holds no runs (<root>/runs/*/meta.json); give folders written by `python -m nser.generate`."
+            )
+        for meta in runs:
+            if json.loads(meta.read_text()).get("split") != "train":
+                continue
+            frames = sorted((meta.parent / "images").glob("*.*"))
+            images += [str(f.resolve()) for f in frames[::stride]]
+    listing = out / "extra_train.txt"
+    atomic_write_text(listing, "\n".join(images) + "\n")
+    doc["train"] = list(doc["train"]) + [str(listing.resolve())]
+    path = out / "dataset.yaml"
+    atomic_write_text(path, yaml.safe_dump(doc, sort_keys=False))
+    log.info("YOLO data: %s + %d frames of %s", root, len(images), ", ".join(map(str, extra)))
+    return path
+
+
 def train_yolo_task(c: dict, out: Path) -> dict[str, Any]:
     from nser.perception.yolo import train_yolo
     from nser.training.tracking import build_loggers, finish_loggers, log_metrics
 
     y = c["yolo"]
     data = dataset_yaml(c["data"]["root"])
+    extra = list(c["data"].get("extra_runs") or [])
+    if extra:
+        data = with_extra_runs(c["data"]["root"], extra, int(c["data"]["extra_stride"]), out)
     loggers = build_loggers(c.get("logger"), out, str(c.get("experiment_name", "yolo")), c)
     status = "failed"
     try:
