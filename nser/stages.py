@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import logging
 import os
 import subprocess
 import sys
@@ -24,6 +25,8 @@ from typing import Any
 
 from nser.core.errors import ConfigError, NserError
 from nser.core.io import read_json
+
+log = logging.getLogger(__name__)
 
 Outputs = Mapping[str, Mapping[str, Any]]  # stage name → its summary.json (plus "dir")
 
@@ -199,21 +202,30 @@ def closure(selected: Sequence[str]) -> list[str]:
 
 def resolved_config(job: str, args: Sequence[str]) -> dict[str, Any] | None:
     """The job's configuration as Hydra composes it from ``conf/`` and ``args`` (without the
-    ``hydra`` node), or None when it does not compose (the job itself then reports why)."""
+    ``hydra`` node), or None when it does not compose (the job itself then reports why).
+
+    Works inside a running Hydra app (the pipeline is one): Hydra's global state is set aside
+    for the compose and put back after it."""
     from hydra import compose, initialize_config_dir
+    from hydra.core.global_hydra import GlobalHydra
     from hydra.core.hydra_config import HydraConfig
     from omegaconf import OmegaConf
 
     from nser.core.job import CONF_DIR
 
     saved = HydraConfig.instance().cfg  # compose() must not disturb the running job
+    gh = GlobalHydra.instance()
+    saved_hydra = gh.hydra
+    gh.clear()
     try:
         with initialize_config_dir(str(Path(CONF_DIR).resolve()), version_base="1.3"):
             cfg = compose(config_name=job, overrides=list(args))
         return OmegaConf.to_container(cfg, resolve=True)
-    except Exception:  # noqa: BLE001 - any composition error is the job's to report
+    except Exception as exc:  # noqa: BLE001 - any composition error is the job's to report
+        log.warning("nser.%s %s does not compose (%s); hashing its overrides", job, args, exc)
         return None
     finally:
+        GlobalHydra.instance().hydra = saved_hydra
         HydraConfig.instance().cfg = saved
 
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import pytest
 from conftest import run_job
@@ -91,3 +92,19 @@ def test_pipeline_rejects_unknown_stage_names(tmp_path):
         "pipeline", "pipeline.overrides.train_yolov8=['yolo.epochs=1']", f"hydra.run.dir={tmp_path}"
     )
     assert r.returncode != 0 and "train_yolov8" in r.stderr
+
+
+def test_stage_hash_composes_inside_a_running_hydra_app():
+    """The pipeline is a Hydra app itself: composing a stage's config there must work (it once
+    fell back to hashing the overrides, so edited config files did not make new folders)."""
+    from hydra import initialize_config_dir
+    from hydra.core.global_hydra import GlobalHydra
+
+    from nser.core.job import CONF_DIR
+
+    outside = stages.resolved_config("generate", ["preset=quick"])
+    with initialize_config_dir(str(Path(CONF_DIR).resolve()), version_base="1.3"):
+        before = GlobalHydra.instance().hydra
+        inside = stages.resolved_config("generate", ["preset=quick"])
+        assert GlobalHydra.instance().hydra is before  # the app's state is put back
+    assert inside is not None and inside == outside
