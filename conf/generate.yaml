@@ -22,7 +22,7 @@ generate:
   gimbals: [30, 45, 60, 75, 90]   # train runs cycle through these; val runs use val_gimbal
   val_gimbal: 45
   qualities: [low, high]
-  trajectory: envelope     # random | orbit | mixed (orbit or random) | envelope (orbit, random or an approach from a flight start pose to the goal: the views met in flight)
+  trajectory: mixed        # random | orbit | mixed (orbit or random) | envelope (orbit, random or an approach from a flight start pose to the goal)
   randomize_carpet: false  # domain randomisation of the carpet per run
   distractors: 0
   image_format: jpg        # jpg | png

@@ -26,6 +26,7 @@ pipeline:
     benchmark: []
   common: []           # overrides given to every stage, e.g. "pipeline.common=['camera.width=320']"
   report: true         # write report.md / report.html at the end
+  keep_going: true     # a failed stage skips what needs it; the rest runs, the report is written, exit 1
 
 hydra:
   run:

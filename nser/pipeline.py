@@ -23,7 +23,7 @@ from typing import Any
 from omegaconf import DictConfig, OmegaConf
 
 from nser import stages as st
-from nser.core.errors import ConfigError
+from nser.core.errors import ConfigError, NserError
 from nser.core.io import atomic_write_text, write_json
 from nser.core.job import cli, git_commit, machine_info, to_container
 
@@ -80,8 +80,16 @@ def run(cfg: DictConfig, out: Path) -> dict:
     from rich.markup import escape
 
     console = Console(stderr=True)
+    failed: dict[str, str] = {}  # stage → why (keep_going: the others still run)
     for i, name in enumerate(names, 1):
         stage = st.BY_NAME[name]
+        missing = [n for n in stage.needs if n in failed]
+        if missing:
+            failed[name] = f"skipped: needs {', '.join(missing)}"
+            console.rule(escape(f"[{i}/{len(names)}] {name}: skipped ({failed[name]})"))
+            records.append(_record(name, stage, "", "", "skipped", 0.0, ""))
+            write_json(out / "pipeline.json", {"stages": records})
+            continue
         args = [*common, *stage.args(outputs), *[str(a) for a in overrides.get(name, [])]]
         h = st.stage_hash(stage.job, args)
         folder = out / f"{name}-{h}"
@@ -102,23 +110,23 @@ def run(cfg: DictConfig, out: Path) -> dict:
             status = "resumed" if folder.exists() else "ran"
             console.rule(escape(f"[{i}/{len(names)}] {name}: {stage.what}"))
             console.print(command, style="dim", markup=False, highlight=False)
-            minutes = st.run_job(stage.job, args, folder) / 60
-            done = st.completed(folder)
-            if done is None:
-                raise ConfigError(f"stage {name} ended without an ok summary.json in {folder}.")
+            t0 = time.perf_counter()
+            try:
+                minutes = st.run_job(stage.job, args, folder) / 60
+                done = st.completed(folder)
+                if done is None:
+                    raise ConfigError(f"stage {name} ended without an ok summary.json in {folder}.")
+            except NserError as exc:
+                if not p.keep_going:
+                    raise
+                failed[name] = str(exc).splitlines()[0]
+                minutes = (time.perf_counter() - t0) / 60
+                log.error("stage %s failed; the stages that do not need it go on: %s", name, exc)
+                records.append(_record(name, stage, h, str(folder), "failed", minutes, command))
+                write_json(out / "pipeline.json", {"stages": records})
+                continue
         outputs[name] = _enrich(name, done, folder)
-        records.append(
-            {
-                "name": name,
-                "job": stage.job,
-                "hash": h,
-                "dir": str(folder),
-                "status": status,
-                "minutes": round(minutes, 2),
-                "what": stage.what,
-                "command": command,
-            }
-        )
+        records.append(_record(name, stage, h, str(folder), status, minutes, command))
         write_json(out / "pipeline.json", {"stages": records})
     run_min = (time.perf_counter() - t_start) / 60
     result: dict[str, Any] = {
@@ -128,7 +136,29 @@ def run(cfg: DictConfig, out: Path) -> dict:
     }
     if p.report:
         result.update(write_report(cfg, out, outputs, records, run_min))
+    if failed:
+        raise NserError(
+            "pipeline stages did not finish: "
+            + "; ".join(f"{k} ({v})" for k, v in failed.items())
+            + f". The others did{' and the report covers them' if p.report else ''}; see each "
+            "stage's job.log, fix the cause and run the pipeline again (finished stages are cached)."
+        )
     return result
+
+
+def _record(
+    name: str, stage: Any, h: str, folder: str, status: str, minutes: float, command: str
+) -> dict[str, Any]:
+    return {
+        "name": name,
+        "job": stage.job,
+        "hash": h,
+        "dir": folder,
+        "status": status,
+        "minutes": round(minutes, 2),
+        "what": stage.what,
+        "command": command,
+    }
 
 
 def write_report(cfg: DictConfig, out: Path, outputs: dict, records: list[dict], run_min: float):

@@ -108,3 +108,29 @@ def test_stage_hash_composes_inside_a_running_hydra_app():
         inside = stages.resolved_config("generate", ["preset=quick"])
         assert GlobalHydra.instance().hydra is before  # the app's state is put back
     assert inside is not None and inside == outside
+
+
+def test_pipeline_keeps_going_past_a_failed_stage(tmp_path):
+    """A failed stage skips the stages that need it; the rest run, the report is written, and
+    the pipeline exits non-zero naming what did not finish."""
+    out = tmp_path / "pl"
+    r = run_job(
+        "pipeline",
+        "pipeline.stages=[train_splitter,eval_teacher_oracle]",
+        "pipeline.overrides.generate=['generate.train_runs=-1']",
+        SMALL,
+        f"hydra.run.dir={out}",
+    )
+    assert r.returncode != 0 and "generate" in r.stderr and "train_splitter" in r.stderr
+    recs = {
+        s["name"]: s["status"] for s in json.loads((out / "pipeline.json").read_text())["stages"]
+    }
+    assert recs == {
+        "generate": "failed",
+        "train_splitter": "skipped",
+        "goal": "ran",
+        "eval_teacher_oracle": "ran",
+    }
+    report = (out / "report.md").read_text()
+    assert "| **Mean** | NSER-IBVS teacher (oracle perception) |" in report
+    assert "failed" in report and "skipped" in report
