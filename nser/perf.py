@@ -337,13 +337,16 @@ def runs_on(name: str, device: str) -> bool:
 
 
 def speedups(results: Mapping[str, Mapping[str, Any]]) -> dict[str, float]:
-    """How many times faster than the paper's teacher path each evaluator is (same device)."""
+    """How many times faster than the paper's teacher path each evaluator is (same device);
+    the bf16 evaluators also against the teacher path in bf16 (like for like)."""
     out = {}
-    ref = results.get(PAPER_TEACHER)
-    if ref:
+    for ref_name in (PAPER_TEACHER, PAPER_TEACHER + BF16):
+        ref = results.get(ref_name)
+        if not ref:
+            continue
         for k, v in results.items():
-            if k != PAPER_TEACHER:
-                out[f"{k}_vs_{PAPER_TEACHER}"] = round(ref["avg_ms"] / v["avg_ms"], 2)
+            if k != ref_name and (ref_name == PAPER_TEACHER or k.endswith(BF16)):
+                out[f"{k}_vs_{ref_name}"] = round(ref["avg_ms"] / v["avg_ms"], 2)
     return out
 
 

@@ -65,3 +65,18 @@ def test_onnx_controller_rejects_bf16(tmp_path):
     fake.write_bytes(b"not read")
     with pytest.raises(ConfigError, match="controller.precision=bf16"):
         StudentController.from_config({"checkpoint": str(fake), "precision": "bf16"}, None)
+
+
+def test_speedups_compare_bf16_like_for_like():
+    from nser.perf import speedups
+
+    res = {
+        "teacher_full": {"avg_ms": 400.0},
+        "student": {"avg_ms": 40.0},
+        "teacher_full_bf16": {"avg_ms": 300.0},
+        "student_bf16": {"avg_ms": 10.0},
+    }
+    s = speedups(res)
+    assert s["student_vs_teacher_full"] == 10.0 and s["student_bf16_vs_teacher_full"] == 40.0
+    assert s["student_bf16_vs_teacher_full_bf16"] == 30.0
+    assert "student_vs_teacher_full_bf16" not in s

@@ -56,7 +56,11 @@ def table4(doc: Mapping) -> str:
             f"| {r['max_ms']:.1f} | {r['fps']:.1f} | {r.get('peak_rss_mb', '–')} |"
         )
     for device, sp in (doc.get("speedups") or {}).items():
-        if sp:
-            parts = ", ".join(f"{k.split('_vs_')[0]} {v:.1f}×" for k, v in sp.items())
-            lines.append(f"\nSpeed-up over the paper's teacher path on {device}: {parts}.")
+        by_ref: dict[str, list[str]] = {}
+        for k, v in sp.items():
+            name, ref = k.split("_vs_", 1)
+            by_ref.setdefault(ref, []).append(f"{name} {v:.1f}×")
+        for ref, parts in by_ref.items():
+            what = "the paper's teacher path" + (" in bf16" if ref.endswith("_bf16") else "")
+            lines.append(f"\nSpeed-up over {what} ({ref}) on {device}: {', '.join(parts)}.")
     return "\n".join(lines) + "\n"
