@@ -10,6 +10,7 @@ model's metadata (``metadata_props``), so an ``.onnx`` file flies by itself:
 from __future__ import annotations
 
 import contextlib
+import copy
 import io
 import json
 import logging
@@ -48,7 +49,8 @@ def export_student_onnx(module: Any, path: str | os.PathLike, opset: int = OPSET
 
     _require_onnx()
     path = Path(path)
-    net = module.net.eval().cpu()
+    # a contiguous fp32 copy: a module prepared for bf16 / channels-last inference keeps its layout
+    net = copy.deepcopy(module.net).eval().cpu().to(memory_format=torch.contiguous_format)
     size = int(module.hparams.image_size)
     x = torch.zeros(1, 3, size, size)
     meta = {
