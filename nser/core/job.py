@@ -77,6 +77,8 @@ def output_dir() -> Path:
 
 
 def machine_info() -> dict[str, Any]:
+    from nser.core.precision import native_bf16_cpu  # imports torch: only when asked
+
     cpu = platform.processor() or platform.machine()
     try:
         for line in Path("/proc/cpuinfo").read_text().splitlines():
@@ -91,16 +93,8 @@ def machine_info() -> dict[str, Any]:
         "python": platform.python_version(),
         "cpu_count": os.cpu_count(),
         "cpu": cpu,
-        "native_bf16_cpu": _native_bf16(),
+        "native_bf16_cpu": native_bf16_cpu(),
     }
-
-
-def _native_bf16() -> bool | None:
-    try:
-        from nser.core.precision import native_bf16_cpu
-    except ImportError:  # torch missing: machine info must not fail
-        return None
-    return native_bf16_cpu()
 
 
 def objective_value(result: dict) -> float | None:

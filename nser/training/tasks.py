@@ -11,7 +11,7 @@ import numpy as np
 import yaml
 
 from nser.core.errors import ConfigError, DataError
-from nser.core.io import atomic_write_text
+from nser.core.io import atomic_write_text, read_json
 
 log = logging.getLogger(__name__)
 
@@ -72,8 +72,6 @@ def with_extra_runs(root: str | Path, extra: list[str], stride: int, out: Path) 
     """``root``'s dataset yaml plus every ``stride``-th frame of the train runs under each
     ``extra`` root (e.g. teacher flights: the views the learned teacher meets in flight), as a
     new yaml in ``out``; the val split stays ``root``'s."""
-    import json
-
     if stride < 1:
         raise ConfigError(f"data.extra_stride={stride!r} must be an integer >= 1.")
     doc = yaml.safe_load(dataset_yaml(root).read_text())
@@ -85,7 +83,7 @@ def with_extra_runs(root: str | Path, extra: list[str], stride: int, out: Path) 
                 f"data.extra_runs: {r} holds no runs (<root>/runs/*/meta.json); give folders written by `python -m nser.generate`."
             )
         for meta in runs:
-            if json.loads(meta.read_text()).get("split") != "train":
+            if read_json(meta).get("split") != "train":
                 continue
             frames = sorted((meta.parent / "images").glob("*.*"))
             images += [str(f.resolve()) for f in frames[::stride]]
@@ -239,8 +237,6 @@ def train_student_task(c: dict, out: Path) -> dict[str, Any]:
     stride = int(d.get("frame_stride", 1))
     if stride > 1:  # every stride-th frame of each run (consecutive 15 Hz frames are near copies)
         import pandas as pd
-
-        from nser.core.io import atomic_write_text
 
         df = pd.concat([pd.read_csv(t) for t in tables], ignore_index=True)
         sub = df[df["frame"] % stride == 0] if "frame" in df else df.iloc[::stride]
