@@ -36,6 +36,7 @@ generate:
     poses: [up_left, up_right, front_left, front_right, left, right, down_left, down_right]
     gimbals: [45, 45, 45, 30, 60, 45]   # mostly the flight angle, others for diversity
     qualities: [low, high]
+    record_every: 1        # record every n-th processed frame (the flights are the same; colour is rendered for those only)
     disturbance:           # DART: train runs fly the teacher's command + noise, frames keep its
       std: [0, 0, 0]       #   clean label (PCMD % per axis roll, pitch, yaw; 0 = off)
       hold_steps: 5        #   a new draw every n control steps (0.33 s): the drone really drifts

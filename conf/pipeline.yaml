@@ -15,7 +15,7 @@ pipeline:
     teacher_flights: []
     label: []
     train_student: []
-    shifted_flights: []
+    shifted_flights: ["generate.teacher.runs_per_pose=${pipeline.shifted_runs_per_pose.${pipeline.preset}}"]
     label_shifted: []
     finetune: []
     eval_teacher_oracle: []
@@ -24,6 +24,10 @@ pipeline:
     eval_shifted_zero_shot: []
     eval_shifted_finetuned: []
     benchmark: []
+  shifted_runs_per_pose:  # teacher runs a pose in the shifted twin, the stand-in for the few real
+    quick: 2             #   flights (paper: 80 real runs beside 240 sim ones, a third); their
+    default: 2           #   train runs fly with DART noise, the val runs clean; the student's
+    paper: 10            #   fine-tuning splits all of them by run
   common: []           # overrides given to every stage, e.g. "pipeline.common=['camera.width=320']"
   report: true         # write report.md / report.html at the end
   keep_going: true     # a failed stage skips what needs it; the rest runs, the report is written, exit 1

@@ -41,6 +41,9 @@ def teacher_specs(g: Mapping, t: Mapping) -> list[dict]:
     specs = []
     n, n_val = int(t["runs_per_pose"]), int(t.get("val_runs_per_pose", 0))
     dist = DisturbanceConfig.from_config(t.get("disturbance"))
+    every = t.get("record_every", 1)
+    if not (isinstance(every, int) and not isinstance(every, bool) and every >= 1):
+        raise ConfigError(f"generate.teacher.record_every={every!r} must be an integer >= 1.")
     for pose in t["poses"]:
         for k in range(n):
             spec = {
@@ -58,6 +61,8 @@ def teacher_specs(g: Mapping, t: Mapping) -> list[dict]:
             }
             if dist.active and spec["split"] == "train":  # (clean runs keep their old hashes)
                 spec["disturbance"] = {"std": list(dist.std), "hold_steps": dist.hold_steps}
+            if every != 1:  # (as above: runs recording every frame keep their hashes)
+                spec["record_every"] = every
             specs.append(spec)
     return specs
 
@@ -241,6 +246,7 @@ def _teacher_flight(spec: dict, twin: Twin, cfg: dict, writer: RunWriter) -> dic
         on_frame=record,
         record_rgb=True,
         disturbance=CommandDisturbance(dist, spec["seed"] + 1) if dist.active else None,
+        record_every=int(spec.get("record_every", 1)),
     )
     st = res.start
     return {

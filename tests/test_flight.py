@@ -11,7 +11,7 @@ import pytest
 from conftest import CONF, run_job
 from omegaconf import OmegaConf
 
-from nser.core.errors import DataError
+from nser.core.errors import ConfigError, DataError
 from nser.flight.goal import load_goal
 from nser.flight.loop import fly
 from nser.flight.session import build_session
@@ -145,7 +145,6 @@ def test_unknown_eval_pose(tmp_path):
 
 
 def test_disturbance_is_piecewise_constant_reproducible_and_clamped():
-    from nser.core.errors import ConfigError
     from nser.flight.disturbance import CommandDisturbance, DisturbanceConfig
 
     cfg = DisturbanceConfig.from_config({"std": [6, 3, 8], "hold_steps": 4})
@@ -180,3 +179,38 @@ def test_disturbed_teacher_flight_still_converges_and_logs_both_commands():
     sent = df[["sent_roll", "sent_pitch", "sent_yaw"]].to_numpy()
     cmd = df[["cmd_roll", "cmd_pitch", "cmd_yaw"]].to_numpy()
     assert (sent != cmd).any(axis=1).mean() > 0.5
+
+
+def test_record_every_renders_colour_only_for_recorded_frames():
+    """Data collection renders colour (most of a twin flight's time) for the frames it keeps."""
+    cfg = _resolve(job_config("fly", "camera.width=320", "camera.height=180"))
+    s = build_session(cfg)
+    observed, recorded = [], []
+    observe = s.backend.observe
+
+    def spy(rgb: bool):
+        observed.append(rgb)
+        return observe(rgb)
+
+    s.backend.observe = spy
+    try:
+        res = fly(
+            s.backend,
+            s.controller,
+            s.goal,
+            cfg["flight"],
+            "left",
+            1,
+            on_frame=lambda obs, d, row: recorded.append((row["t"], obs.rgb is not None)),
+            record_rgb=True,
+            record_every=3,
+        )
+        with pytest.raises(ConfigError, match="record_every"):
+            fly(s.backend, s.controller, s.goal, cfg["flight"], "left", 1, record_every=0)
+    finally:
+        s.backend.close()
+    assert res.status == "hard", res.status
+    n = len(res.rows)
+    assert [t for t, _ in recorded] == [r["t"] for r in res.rows[::3]]
+    assert all(has_rgb for _, has_rgb in recorded)
+    assert observed[:n] == [i % 3 == 0 for i in range(n)]  # the oracle teacher needs no colour

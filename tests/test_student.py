@@ -315,3 +315,22 @@ def test_module_rejects_bad_config():
         StudentModule(arch="big")
     with pytest.raises(ConfigError):
         StudentModule(bounds="mars")
+    with pytest.raises(ConfigError, match="lr_schedule"):
+        StudentModule(lr_schedule="step")
+
+
+def test_cosine_schedule_anneals_over_max_epochs():
+    import types
+
+    m = StudentModule(arch="student_fast", lr=1e-3, lr_schedule="cosine")
+    m.trainer = types.SimpleNamespace(max_epochs=4)  # only what configure_optimizers reads
+    conf = m.configure_optimizers()
+    opt, sched = conf["optimizer"], conf["lr_scheduler"]["scheduler"]
+    lrs = []
+    for _ in range(4):
+        lrs.append(opt.param_groups[0]["lr"])
+        opt.step()
+        sched.step()
+    assert lrs[0] == pytest.approx(1e-3) and all(a > b for a, b in zip(lrs, lrs[1:]))
+    assert opt.param_groups[0]["lr"] == pytest.approx(5e-5)  # 5 % after max_epochs
+    assert isinstance(StudentModule(arch="student_fast").configure_optimizers(), torch.optim.Adam)

@@ -30,6 +30,40 @@ def tiny_data(tmp_path_factory):
     return out
 
 
+def test_yolo_tiles_hold_the_car_at_native_scale(tiny_data, tmp_path):
+    import cv2
+
+    from nser.core.errors import DataError
+    from nser.data.yolo_tiles import tile_origin, write_yolo_tiles
+
+    mask = np.zeros((90, 160), bool)
+    mask[40:60, 100:130] = True
+    rng = np.random.default_rng(0)
+    for _ in range(50):  # the first tile of a frame always holds the car's whole box
+        x, y = tile_origin(mask, 64, rng, around_car=True)
+        assert 0 <= x <= 96 and 0 <= y <= 26 and x <= 100 and x + 64 >= 130 and y <= 40
+        assert y + 64 >= 60
+    yaml_path = write_yolo_tiles(tiny_data / "dataset.yaml", tmp_path, tile=64, per_frame=2)
+    root = yaml_path.parent
+    train = sorted((root / "train" / "images").glob("*.jpg"))
+    assert len(train) == 2 * 2 * 8 and len(list((root / "val" / "images").glob("*.jpg"))) == 8
+    img = cv2.imread(str(train[0]))
+    assert img.shape == (64, 64, 3)  # a crop at the frame's scale, not a resize
+    labels = [(root / "train" / "labels" / f"{f.stem}.txt").read_text() for f in train]
+    first = [t for f, t in zip(train, labels, strict=True) if f.stem.endswith("_0")]
+    assert sum(bool(t) for t in first) >= len(first) - 2  # the car is in nearly every frame
+    for t in filter(None, labels):
+        xy = np.array(t.split()[1:], float)
+        assert t.startswith("0 ") and xy.min() >= 0.0 and xy.max() <= 1.0
+    mtime = yaml_path.stat().st_mtime
+    assert write_yolo_tiles(tiny_data / "dataset.yaml", tmp_path, 64, 2) == yaml_path
+    assert yaml_path.stat().st_mtime == mtime  # complete copy reused
+    with pytest.raises(DataError, match="larger than the frames"):
+        write_yolo_tiles(tiny_data / "dataset.yaml", tmp_path, tile=96, per_frame=1)
+    with pytest.raises(DataError, match="multiple of 32"):
+        write_yolo_tiles(tiny_data / "dataset.yaml", tmp_path, tile=50)
+
+
 def test_yolo_experiment_trains_offline_and_reports_mask_iou(tiny_data, tmp_path):
     out = tmp_path / "yolo"
     res = run_job(
@@ -37,7 +71,9 @@ def test_yolo_experiment_trains_offline_and_reports_mask_iou(tiny_data, tmp_path
         "experiment=yolo_sim",
         f"data.root={tiny_data}",
         "yolo.epochs=1",
-        "yolo.imgsz=64",
+        "yolo.imgsz=160",  # whole frames at native scale, trained on tiles of it
+        "yolo.train_tile=64",
+        "yolo.tiles_per_frame=1",
         "yolo.batch=4",
         "yolo.workers=0",
         f"hydra.run.dir={out}",
@@ -45,6 +81,7 @@ def test_yolo_experiment_trains_offline_and_reports_mask_iou(tiny_data, tmp_path
     assert res.returncode == 0, res.stderr[-3000:]
     s = json.loads((out / "summary.json").read_text())
     assert (out / "yolo" / "weights" / "last.pt").is_file()
+    assert s["imgsz"] == 160 and (out / "tiles64x1-s0" / "dataset.yaml").is_file()
     assert {"mask_iou", "detection_rate", "frames"} <= set(s["held_out"]) and s["held_out"][
         "frames"
     ] > 0

@@ -16,6 +16,7 @@ model:
   arch: student            # student (the paper's, 1,715,843 params) | student_fast
   lr: 1.0e-3
   weight_decay: 0.0
+  lr_schedule: constant    # constant (the paper's) | cosine (to 5 % over trainer.max_epochs)
 init_checkpoint: null      # start from this student checkpoint (fine-tuning)
 early_stopping: {enabled: true, patience: 3, min_delta: 1.0e-4}
 trainer:

@@ -8,9 +8,12 @@ data:
   extra_stride: 16       # every n-th frame of their train runs
 yolo:
   weights: null          # null: build from yolo11n-seg.yaml (offline); or a .pt file to start from
-  imgsz: 320
+  imgsz: 320             # the size whole frames are seen at (inference, held-out IoU; training without tiles)
+  train_tile: null       # int: train on native-resolution tiles of this side instead (yolo_tiles.py)
+  tiles_per_frame: 2     #   tiles of each train frame: one around the car, the rest anywhere
   epochs: 40
   batch: 16
+  nbs: 64                # nominal batch (gradients accumulate up to it; ultralytics' 64)
   device: cpu            # cpu | 0 | 0,1 (ultralytics device string)
   workers: 2
   mosaic: 1.0

@@ -8,6 +8,7 @@ generate:
   teacher:
     runs_per_pose: 3
     val_runs_per_pose: 1
+    record_every: 3    # the student takes every 6th frame (data.frame_stride=2): render only what is kept
     disturbance:       # DART on the train runs: the student then sees where its own errors lead
       std: [6, 3, 8]   #   (8 poses × 2 runs: 16/16 student landings vs 38–100 % without; README)
 eval:

@@ -21,6 +21,7 @@ from typing import Any
 
 import numpy as np
 
+from nser.core.errors import ConfigError
 from nser.flight.safety import SafetyStop
 from nser.flight.termination import Termination, TerminationConfig
 from nser.perception.base import Observation, Perception
@@ -56,15 +57,21 @@ def fly(
     on_frame: Callable[[Observation, Any, dict], None] | None = None,
     record_rgb: bool = False,
     disturbance: Callable[[np.ndarray], np.ndarray] | None = None,
+    record_every: int = 1,
 ) -> FlightResult:
     """Fly one closed-loop flight from start pose ``pose``; returns per-frame rows and status.
 
     ``on_frame(obs, decision, row)`` is called for every processed frame (recording);
-    ``record_rgb`` makes the backend render colour even if the controller does not need it.
+    ``record_rgb`` makes the backend render colour even if the controller does not need it;
+    with ``record_every`` = k, ``on_frame`` sees every k-th frame only (from the first), and colour
+    a controller does not need is rendered for those frames only (the twin's colour render is
+    most of a data-collection flight's time; the flight itself is the same).
     ``disturbance`` (data collection in the twin, :mod:`nser.flight.disturbance`) maps the
     controller's command to the one sent; rows keep the controller's as ``cmd_*`` and add the
     sent one as ``sent_*``; termination judges the controller's own commands.
     """
+    if not (isinstance(record_every, int) and record_every >= 1):
+        raise ConfigError(f"record_every={record_every!r} must be an integer >= 1.")
     term = Termination(
         TerminationConfig(**dict(flight["termination"])),
         controller.termination_rule,
@@ -75,7 +82,7 @@ def fly(
     if monitor is not None:
         monitor.reset()
     period, duration = float(flight["frame_period_s"]), float(flight["command_duration_s"])
-    need_rgb = bool(controller.needs_rgb or video is not None or record_rgb)
+    need_rgb = bool(controller.needs_rgb or video is not None)
     writer = None
     if video is not None:
         from nser.report.video import VideoWriter
@@ -87,7 +94,8 @@ def fly(
     s0 = backend.state()
     try:
         while status is None:
-            obs = backend.observe(rgb=need_rgb)
+            recorded = len(rows) % record_every == 0
+            obs = backend.observe(rgb=need_rgb or (record_rgb and recorded))
             d = controller(obs)
             sent = d.pcmd if disturbance is None else disturbance(d.pcmd)
             backend.send(sent, duration)
@@ -139,7 +147,7 @@ def fly(
             rows.append(row)
             if writer is not None:
                 writer.write(obs.rgb, kp_m, goal, row)
-            if on_frame is not None:
+            if on_frame is not None and recorded:
                 on_frame(obs, d, row)
             if report is not None:
                 report(obs, d, row, bool(found))

@@ -20,10 +20,11 @@ import torch
 from torch import nn
 from torch.utils.flop_counter import FlopCounterMode
 
-from nser.core.errors import ConfigError
+from nser.core.errors import ConfigError, check_choice
 from nser.data.normalization import AXES, PCMD_LIMIT, CommandBounds, resolve_bounds
 
 INPUT_SIZE = 224
+LR_SCHEDULES = ("constant", "cosine")
 
 
 # --- networks ---------------------------------------------------------------------------------
@@ -197,8 +198,9 @@ class StudentModule(L.LightningModule):
     """Distils the teacher: MSE between the student's tanh outputs and the normalised commands.
 
     Hyper-parameters (all saved in checkpoints): ``arch`` (student | student_fast), ``lr``,
-    ``weight_decay``, ``bounds`` (the label bounds as ``{"lo": [3], "hi": [3]}``; a preset name
-    or CommandBounds is accepted and stored as that dict), ``image_size`` (input side).
+    ``weight_decay``, ``lr_schedule`` (constant | cosine), ``bounds`` (the label bounds as
+    ``{"lo": [3], "hi": [3]}``; a preset name or CommandBounds is accepted and stored as that
+    dict), ``image_size`` (input side).
 
     Batches are ``(image, label, cmd)`` from :class:`nser.data.student_data.StudentDataset`:
     the normalised label drives the loss, the teacher's integer command the PCMD error.
@@ -214,6 +216,7 @@ class StudentModule(L.LightningModule):
         bounds: Mapping | str | CommandBounds | None = "sim",
         weight_decay: float = 0.0,
         image_size: int = INPUT_SIZE,
+        lr_schedule: str = "constant",
     ) -> None:
         super().__init__()
         if not (isinstance(lr, (int, float)) and lr > 0):
@@ -222,6 +225,7 @@ class StudentModule(L.LightningModule):
             raise ConfigError(f"model.weight_decay={weight_decay!r} must be a number >= 0.")
         if not (isinstance(image_size, int) and image_size >= 32):
             raise ConfigError(f"model.image_size={image_size!r} must be an integer >= 32.")
+        check_choice("model.lr_schedule", lr_schedule, LR_SCHEDULES)
         b = resolve_bounds(bounds)
         # save the resolved bounds as plain lists (save_hyperparameters reads the local
         # variables): the checkpoint must de-normalise by itself, and loggers write YAML
@@ -287,10 +291,20 @@ class StudentModule(L.LightningModule):
         x = batch[0] if isinstance(batch, (list, tuple)) else batch
         return self.to_pcmd(self(x)).long()
 
-    def configure_optimizers(self) -> torch.optim.Optimizer:
-        return torch.optim.Adam(
+    def configure_optimizers(self):
+        """Adam at ``lr`` (the paper's); ``lr_schedule=cosine`` anneals it to 5 % over
+        ``trainer.max_epochs`` (short CPU trainings then end on a settled model, not on the
+        epoch-to-epoch noise of a constant rate)."""
+        opt = torch.optim.Adam(
             self.parameters(), lr=self.hparams.lr, weight_decay=self.hparams.weight_decay
         )
+        if self.hparams.get("lr_schedule", "constant") == "constant":
+            return opt
+        epochs = max(1, int(getattr(self.trainer, "max_epochs", None) or 1))
+        sched = torch.optim.lr_scheduler.CosineAnnealingLR(
+            opt, T_max=epochs, eta_min=0.05 * self.hparams.lr
+        )
+        return {"optimizer": opt, "lr_scheduler": {"scheduler": sched, "interval": "epoch"}}
 
     def set_inference_precision(self, precision: str = "auto") -> str:
         """Run :meth:`predict_pcmd` in ``fp32`` or ``bf16`` (``auto``: bf16 on CPUs with native

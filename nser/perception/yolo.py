@@ -102,6 +102,9 @@ def train_yolo(
         val=True,
         lr0=float(y.get("lr0", 0.01)),
         warmup_epochs=float(y.get("warmup_epochs", 1.0)),
+        # nominal batch: ultralytics accumulates gradients up to it (64), which on a few hundred
+        # frames leaves a handful of optimiser steps an epoch; nbs = batch steps every batch
+        nbs=int(y.get("nbs", 64)),
     )
     resume = Path(out_dir) / "yolo" / "weights" / "last.pt"
     if bool(y.get("resume", True)) and resume.is_file():

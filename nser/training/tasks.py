@@ -105,10 +105,19 @@ def train_yolo_task(c: dict, out: Path) -> dict[str, Any]:
     extra = list(c["data"].get("extra_runs") or [])
     if extra:
         data = with_extra_runs(c["data"]["root"], extra, int(c["data"]["extra_stride"]), out)
+    train_y = dict(y)
+    if y.get("train_tile"):  # native-resolution tiles; the network still sees frames at imgsz
+        from nser.data.yolo_tiles import write_yolo_tiles
+
+        tile = int(y["train_tile"])
+        data = write_yolo_tiles(
+            data, out, tile, int(y.get("tiles_per_frame", 2)), int(y.get("seed", 0))
+        )
+        train_y["imgsz"] = tile
     loggers = build_loggers(c.get("logger"), out, str(c.get("experiment_name", "yolo")), c)
     status = "failed"
     try:
-        res = train_yolo(data, out, y, loggers=loggers)
+        res = train_yolo(data, out, train_y, loggers=loggers)
         ev = evaluate_segmenter(
             res["weights"],
             c["data"]["root"],
@@ -126,7 +135,7 @@ def train_yolo_task(c: dict, out: Path) -> dict[str, Any]:
         ev["mask_iou"],
         ev["detection_rate"],
     )
-    return {**res, "held_out": ev, "objective": ev["mask_iou"]}
+    return {**res, "imgsz": int(y["imgsz"]), "held_out": ev, "objective": ev["mask_iou"]}
 
 
 def evaluate_splitter(
@@ -274,6 +283,7 @@ def train_student_task(c: dict, out: Path) -> dict[str, Any]:
         bounds=dm.bounds.to_dict(),
         weight_decay=float(m["weight_decay"]),
         image_size=int(d["image_size"]),
+        lr_schedule=str(m.get("lr_schedule", "constant")),
     )
     if init:
         if not Path(str(init)).is_file():

@@ -2,7 +2,7 @@
 data:
   labels: [data/labels/quick/labels.csv]
   copies: 1
-  frame_stride: 6        # the DART teacher flights of preset=quick hold ≈ 2× the frames
+  frame_stride: 2        # of the quick teacher flights' recorded frames (every 3rd): every 6th frame
   batch_size: 16
 model:
   arch: student_fast
