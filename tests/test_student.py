@@ -331,6 +331,6 @@ def test_cosine_schedule_anneals_over_max_epochs():
         lrs.append(opt.param_groups[0]["lr"])
         opt.step()
         sched.step()
-    assert lrs[0] == pytest.approx(1e-3) and all(a > b for a, b in zip(lrs, lrs[1:]))
+    assert lrs[0] == pytest.approx(1e-3) and all(a > b for a, b in itertools.pairwise(lrs))
     assert opt.param_groups[0]["lr"] == pytest.approx(5e-5)  # 5 % after max_epochs
     assert isinstance(StudentModule(arch="student_fast").configure_optimizers(), torch.optim.Adam)
