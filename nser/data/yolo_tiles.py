@@ -44,10 +44,11 @@ def tile_origin(
     return int(rng.integers(0, x_hi + 1)), int(rng.integers(0, y_hi + 1))
 
 
-def _images(entries: Sequence[str]) -> list[Path]:
-    """The image files an ultralytics split lists: folders of images or ``.txt`` listings."""
+def _images(entries: str | Sequence[str]) -> list[Path]:
+    """The image files an ultralytics split lists (one entry or several): folders of images or
+    ``.txt`` listings."""
     out: list[Path] = []
-    for e in map(Path, entries):
+    for e in map(Path, [entries] if isinstance(entries, str) else entries):
         if e.suffix == ".txt":
             out += [Path(line) for line in e.read_text().split() if line]
         else:
@@ -56,7 +57,7 @@ def _images(entries: Sequence[str]) -> list[Path]:
 
 
 def _tile_split(
-    entries: Sequence[str], dst: Path, tile: int, per_frame: int, rng: np.random.Generator
+    entries: str | Sequence[str], dst: Path, tile: int, per_frame: int, rng: np.random.Generator
 ) -> int:
     """Write the tiles of every frame ``entries`` list into ``dst/{images,labels}``."""
     (dst / "images").mkdir(parents=True)
@@ -113,9 +114,8 @@ def write_yolo_tiles(
     tmp = root.with_name(root.name + ".tmp")
     shutil.rmtree(tmp, ignore_errors=True)
     rng = np.random.default_rng(seed)
-    as_list = lambda v: [v] if isinstance(v, str) else list(v)  # noqa: E731
-    n_train = _tile_split(as_list(doc["train"]), tmp / "train", tile, per_frame, rng)
-    n_val = _tile_split(as_list(doc["val"]), tmp / "val", tile, 1, rng)
+    n_train = _tile_split(doc["train"], tmp / "train", tile, per_frame, rng)
+    n_val = _tile_split(doc["val"], tmp / "val", tile, 1, rng)
     tiled = {
         "path": str(root.resolve()),
         "train": [str((root / "train" / "images").resolve())],
