@@ -25,6 +25,7 @@ from nser.data.student_data import (
     CMD_COLUMNS,
     IMAGENET_MEAN,
     IMAGENET_STD,
+    MIRROR_SIGNS,
     StudentDataModule,
     StudentDataset,
     load_label_tables,
@@ -234,6 +235,27 @@ def test_dataset_x5_augmentation(table):
     assert len(val) == 12 and torch.equal(val[1][0], original)
 
 
+def test_dataset_mirror_flips_image_and_command(table):
+    df = load_label_tables([table])
+    plain = StudentDataset(df, SIM, copies=0)
+    flip = StudentDataset(df, SIM, copies=0, seed=0, hflip=1.0)
+    x0, y0, c0 = plain[3]
+    x1, y1, c1 = flip[3]
+    assert torch.equal(x1, torch.flip(x0, dims=[2]))  # left-right mirrored image
+    np.testing.assert_array_equal(c1.numpy(), c0.numpy() * MIRROR_SIGNS)  # roll, yaw negated
+    np.testing.assert_allclose(y1.numpy(), normalize(c0.numpy() * MIRROR_SIGNS, SIM), atol=1e-6)
+    half = StudentDataset(df, SIM, copies=0, seed=0, hflip=0.5)
+    flipped = [not torch.equal(half[3][0], x0) for _ in range(40)]
+    assert 5 < sum(flipped) < 35  # redrawn at every fetch
+    with pytest.raises(ConfigError, match="data.hflip"):
+        StudentDataset(df, SIM, hflip=1.5)
+    # computed bounds cover the mirrored commands
+    dm = StudentDataModule([table], bounds="computed", num_workers=0, hflip=0.5)
+    cmds = load_label_tables([table])[CMDS].to_numpy(float)
+    assert np.all(dm.bounds.lo <= (cmds * MIRROR_SIGNS).min(0))
+    assert np.all(dm.bounds.hi >= (cmds * MIRROR_SIGNS).max(0))
+
+
 def test_dataset_augmentation_is_seeded_per_worker(table):
     df = load_label_tables([table])
     a, b = StudentDataset(df, SIM, copies=4, seed=3), StudentDataset(df, SIM, copies=4, seed=3)
@@ -334,3 +356,34 @@ def test_cosine_schedule_anneals_over_max_epochs():
     assert lrs[0] == pytest.approx(1e-3) and all(a > b for a, b in itertools.pairwise(lrs))
     assert opt.param_groups[0]["lr"] == pytest.approx(5e-5)  # 5 % after max_epochs
     assert isinstance(StudentModule(arch="student_fast").configure_optimizers(), torch.optim.Adam)
+
+
+class _ConstantStudent:
+    """A student that always asks for the same continuous command (PCMD percent)."""
+
+    def __init__(self, cmd):
+        self.cmd = np.asarray(cmd, float)
+
+    def predict_pcmd(self, rgb, rounded=True):
+        return round_pcmd(self.cmd) if rounded else self.cmd.copy()
+
+
+def test_student_controller_quantisers():
+    from nser.flight.student_controller import StudentController
+    from nser.perception.base import Observation
+
+    obs = Observation(0.0, np.zeros((8, 8, 3), np.uint8))
+    want = [0.4, -2.25, 0.0]
+    rounded = StudentController(_ConstantStudent(want), "round")
+    assert all(np.array_equal(rounded(obs).pcmd, [0, -2, 0]) for _ in range(5))
+    fb = StudentController(_ConstantStudent(want), "error_feedback")
+    sent = np.array([fb(obs).pcmd for _ in range(20)])
+    assert sent.dtype.kind == "i" and set(np.unique(sent[:, 0])) == {0, 1}
+    np.testing.assert_allclose(sent.mean(0), want, atol=0.05)  # the mean is the asked command
+    assert np.abs(np.cumsum(sent - np.array(want), axis=0)).max() <= 0.5 + 1e-9
+    fb.reset()
+    assert np.array_equal(fb(obs).pcmd, [0, -2, 0])  # the carried error is forgotten
+    nan = StudentController(_ConstantStudent([np.nan, 1, 1]), "error_feedback")
+    assert np.array_equal(nan(obs).pcmd, [0, 0, 0])  # garbage in: hover
+    with pytest.raises(ConfigError, match="controller.quantize"):
+        StudentController(_ConstantStudent(want), "dither")

@@ -82,9 +82,9 @@ def test_yolo_experiment_trains_offline_and_reports_mask_iou(tiny_data, tmp_path
     s = json.loads((out / "summary.json").read_text())
     assert (out / "yolo" / "weights" / "last.pt").is_file()
     assert s["imgsz"] == 160 and (out / "tiles64x1-s0" / "dataset.yaml").is_file()
-    assert {"mask_iou", "detection_rate", "frames"} <= set(s["held_out"]) and s["held_out"][
-        "frames"
-    ] > 0
+    assert {"mask_iou", "mask_iou_unrefined", "detection_rate", "frames"} <= set(
+        s["held_out"]
+    ) and s["held_out"]["frames"] > 0
     assert "mAP50(M)" in s["yolo_metrics"]
 
 

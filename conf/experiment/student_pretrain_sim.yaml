@@ -11,12 +11,14 @@ data:
   batch_size: 32
   num_workers: 2
   copies: 4                # ×5 augmentation: 4 augmented copies + the original, redrawn every epoch
+  hflip: 0.5               # probability of a left-right mirrored item, its command mirrored (not
+                           #   the paper's: preset=paper sets 0); README "Teacher-labelling and the student"
   image_size: 224
 model:
   arch: student            # student (the paper's, 1,715,843 params) | student_fast
   lr: 1.0e-3
   weight_decay: 0.0
-  lr_schedule: constant    # constant (the paper's) | cosine (to 5 % over trainer.max_epochs)
+  lr_schedule: cosine      # cosine (to 5 % over trainer.max_epochs) | constant (the paper's, preset=paper)
 init_checkpoint: null      # start from this student checkpoint (fine-tuning)
 early_stopping: {enabled: true, patience: 3, min_delta: 1.0e-4}
 trainer:

@@ -26,3 +26,4 @@ yolo:
   eval:
     max_frames: 300      # held-out (val) frames for the car-mask IoU
     conf: 0.75
+    mask_refine: {radius: 3, eps: 1.0e-3}   # guided filter on the frame's colours; radius 0: off

@@ -5,5 +5,6 @@ splitter_checkpoint: null   # .ckpt from `python -m nser.train experiment=splitt
 splitter_mode: null         # null = the checkpoint's (full | roi)
 imgsz: 320                  # YOLO inference size (as trained)
 conf: 0.75                  # confidence gate
+mask_refine: {radius: 3, eps: 1.0e-3}   # YOLO mask boundary: guided filter (radius 0: ultralytics' mask)
 device: cpu
 min_car_pixels: 60

@@ -38,6 +38,10 @@ IMAGE_SIZE = 224
 IMAGENET_MEAN = np.array([0.485, 0.456, 0.406], dtype=np.float32)  # RGB order
 IMAGENET_STD = np.array([0.229, 0.224, 0.225], dtype=np.float32)
 CMD_COLUMNS = ("cmd_roll", "cmd_pitch", "cmd_yaw")
+# A left-right mirrored frame asks for the mirrored command: lateral (roll) and yaw change sign,
+# forward (pitch) does not (the reduced IBVS law is equivariant under u → W−1−u when the goal
+# keypoints are symmetric about the image's vertical centre line, as the twin's are).
+MIRROR_SIGNS = np.array([-1.0, 1.0, -1.0])
 REQUIRED_COLUMNS = ("image", "run", *CMD_COLUMNS)
 _TRUE = {"true", "1", "yes", "y", "t"}
 _FALSE = {"false", "0", "no", "n", "f", ""}
@@ -214,7 +218,9 @@ class StudentDataset(Dataset):
     Index ``i`` → frame ``i // (k+1)``, copy ``i % (k+1)``: copy 0 is the original frame, copies
     1..k are augmented (:func:`build_augmentation`), re-drawn at every fetch so each epoch sees
     new ones (the paper's ×5 with k=4). Items are ``(image (3,S,S) float32, label (3,) float32
-    in [−1, 1], cmd (3,) float32 teacher PCMD)``.
+    in [−1, 1], cmd (3,) float32 teacher PCMD)``. With ``hflip=p`` every item is, with
+    probability p (re-drawn at every fetch), mirrored left-right with its command mirrored
+    (:data:`MIRROR_SIGNS`); a mirrored item's ``cmd`` is the mirrored command.
     """
 
     def __init__(
@@ -224,9 +230,11 @@ class StudentDataset(Dataset):
         copies: int = 0,
         image_size: int = IMAGE_SIZE,
         seed: int | None = None,
+        hflip: float = 0.0,
     ) -> None:
         if not (isinstance(copies, (int, np.integer)) and copies >= 0):
             raise ConfigError(f"data.copies={copies!r} must be an integer >= 0.")
+        _check_hflip(hflip)
         self.images: list[str] = table["image"].astype(str).tolist()
         self.runs: list[str] = table["run"].astype(str).tolist()
         self.cmds = table[list(CMD_COLUMNS)].to_numpy(dtype=np.float64).copy()
@@ -237,6 +245,9 @@ class StudentDataset(Dataset):
         self.copies = int(copies)
         self.image_size = int(image_size)
         self.augment = build_augmentation(seed) if self.copies > 0 else None
+        self.hflip = float(hflip)
+        self.rng = np.random.default_rng(seed)
+        self.mirror_labels = normalize(self.cmds * MIRROR_SIGNS, bounds).astype(np.float32)
         outside = int(((self.cmds < bounds.lo) | (self.cmds > bounds.hi)).any(axis=1).sum())
         if outside:
             log.warning(
@@ -263,6 +274,7 @@ class StudentDataset(Dataset):
         """Reseed the augmentation (per DataLoader worker: forked workers share its state)."""
         if self.augment is not None:
             self.augment.set_random_seed(int(seed) % 2**32)
+        self.rng = np.random.default_rng(int(seed) % 2**32)
 
     def image(self, index: int) -> np.ndarray:
         """The resized RGB uint8 image of item ``index`` (augmented for copies ≥ 1)."""
@@ -274,12 +286,19 @@ class StudentDataset(Dataset):
 
     def __getitem__(self, index: int) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         frame = self.frame_and_copy(index)[0]
-        x = to_tensor(self.image(index))
+        rgb, label, cmd = self.image(index), self.labels[frame], self.cmds[frame]
+        if self.hflip and self.rng.random() < self.hflip:
+            rgb, label, cmd = rgb[:, ::-1], self.mirror_labels[frame], cmd * MIRROR_SIGNS
         return (
-            x,
-            torch.tensor(self.labels[frame], dtype=torch.float32),
-            torch.tensor(self.cmds[frame], dtype=torch.float32),
+            to_tensor(np.ascontiguousarray(rgb)),
+            torch.tensor(label, dtype=torch.float32),
+            torch.tensor(cmd, dtype=torch.float32),
         )
+
+
+def _check_hflip(hflip: float) -> None:
+    if not (isinstance(hflip, (int, float)) and 0.0 <= hflip <= 1.0):
+        raise ConfigError(f"data.hflip={hflip!r} must be a probability in [0, 1] (0 = off).")
 
 
 def _worker_init(worker_id: int) -> None:
@@ -314,6 +333,7 @@ class StudentDataModule(L.LightningDataModule):
         image_size: int = IMAGE_SIZE,
         val_label_tables: Sequence[str | os.PathLike] | None = None,
         pin_memory: bool = False,
+        hflip: float = 0.0,
     ) -> None:
         super().__init__()
         if isinstance(label_tables, (str, os.PathLike)):
@@ -331,6 +351,7 @@ class StudentDataModule(L.LightningDataModule):
             raise ConfigError(f"data.image_size={image_size!r} must be an integer >= 32.")
         if not (isinstance(copies, int) and copies >= 0):
             raise ConfigError(f"data.copies={copies!r} must be an integer >= 0.")
+        _check_hflip(hflip)
         self.save_hyperparameters()
         self._tables: tuple[pd.DataFrame, pd.DataFrame] | None = None
         self._bounds: CommandBounds | None = None
@@ -364,6 +385,8 @@ class StudentDataModule(L.LightningDataModule):
             if spec == "computed":
                 train, val = self._load()
                 cmds = pd.concat([train, val])[list(CMD_COLUMNS)].to_numpy()
+                if self.hparams.hflip:  # mirrored labels must lie inside the bounds too
+                    cmds = np.concatenate([cmds, cmds * MIRROR_SIGNS])
             self._bounds = resolve_bounds(spec, cmds)
         return self._bounds
 
@@ -372,7 +395,9 @@ class StudentDataModule(L.LightningDataModule):
             return
         hp = self.hparams
         train, val = self._load()
-        self.train_set = StudentDataset(train, self.bounds, hp.copies, hp.image_size, hp.seed)
+        self.train_set = StudentDataset(
+            train, self.bounds, hp.copies, hp.image_size, hp.seed, hflip=hp.hflip
+        )
         self.val_set = StudentDataset(val, self.bounds, 0, hp.image_size)
         log.info("student data: %s", self.describe())
 
@@ -387,6 +412,7 @@ class StudentDataModule(L.LightningDataModule):
             "train_run_ids": sorted(map(str, train["run"].unique())),
             "val_run_ids": sorted(map(str, val["run"].unique())),
             "copies": self.hparams.copies,
+            "hflip": self.hparams.hflip,
             "train_items_per_epoch": len(train) * (self.hparams.copies + 1),
             "bounds": self.bounds.to_dict(),
         }

@@ -22,7 +22,7 @@ import numpy as np
 
 from nser.core.errors import ConfigError, DataError
 from nser.core.io import atomic_write_bytes
-from nser.data.normalization import CommandBounds, to_pcmd
+from nser.data.normalization import CommandBounds, denormalize, to_pcmd
 
 OPSET = 18
 INPUT_NAME = "image"
@@ -119,10 +119,11 @@ class OnnxStudent:
         """Normalised NCHW float32 batch → tanh outputs (N, 3)."""
         return self.session.run(None, {self.input_name: np.ascontiguousarray(x, np.float32)})[0]
 
-    def predict_pcmd(self, rgb: np.ndarray) -> np.ndarray:
-        """One RGB uint8 frame → integer PCMD (roll, pitch, yaw), as ``StudentModule`` does."""
+    def predict_pcmd(self, rgb: np.ndarray, rounded: bool = True) -> np.ndarray:
+        """One RGB uint8 frame → integer PCMD (roll, pitch, yaw), as ``StudentModule`` does
+        (``rounded=False``: the de-normalised command before rounding, float)."""
         from nser.data.student_data import preprocess
 
         x = preprocess(rgb, self.image_size).numpy()[None]
         y = self.forward(x)[0]
-        return to_pcmd(y, self.bounds)
+        return to_pcmd(y, self.bounds) if rounded else denormalize(y, self.bounds)

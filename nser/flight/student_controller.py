@@ -3,6 +3,12 @@
 It flies under the student termination rule (|each of the last 5 commands| ≤ 1, held 3 s). In
 the twin, the flight loop's oracle monitor still measures the image error for the metrics (the
 paper computed the student's metrics offline the same way).
+
+The PCMD is an integer percentage; how the student's continuous output becomes one is
+``controller.quantize``: ``round`` (to the nearest integer) or ``error_feedback`` (first-order
+sigma-delta: the rounding error is carried to the next command, so a 0.4 % command is sent as a
+1 % command every 2–3 frames instead of never; near the goal, where the student's commands are
+below 1 %, this keeps it converging instead of stopping short).
 """
 
 from __future__ import annotations
@@ -14,18 +20,27 @@ from typing import Any
 import numpy as np
 
 from nser.core.errors import ConfigError, DataError
+from nser.data.normalization import round_pcmd
 from nser.flight.controllers import Decision
 from nser.geometry.camera import Intrinsics
 from nser.perception.base import Observation
+
+QUANTIZERS = ("round", "error_feedback")
 
 
 class StudentController:
     termination_rule = "student"
     needs_rgb = True
 
-    def __init__(self, module: Any) -> None:
+    def __init__(self, module: Any, quantize: str = "round") -> None:
+        if quantize not in QUANTIZERS:
+            raise ConfigError(
+                f"controller.quantize={quantize!r} is unknown; choose one of {list(QUANTIZERS)}."
+            )
         # a StudentModule (torch) or an OnnxStudent (onnxruntime): both have predict_pcmd
         self.module = module.eval() if hasattr(module, "eval") else module
+        self.quantize = quantize
+        self._carry = np.zeros(3)
 
     @classmethod
     def from_config(cls, cfg: Mapping[str, Any], intr: Intrinsics) -> StudentController:
@@ -41,6 +56,7 @@ class StudentController:
                 f"student checkpoint {ckpt} does not exist; train one with `python -m nser.train experiment=student_pretrain_sim`."
             )
         precision = str(cfg.get("precision", "auto"))
+        quantize = str(cfg.get("quantize", "round"))
         if str(ckpt).endswith(".onnx"):
             from nser.deploy.onnx import OnnxStudent
 
@@ -49,7 +65,7 @@ class StudentController:
                     f"controller.precision=bf16 applies to torch checkpoints; {ckpt} is an ONNX "
                     "file (fp32, onnxruntime): use controller.precision=auto or fp32."
                 )
-            return cls(OnnxStudent(ckpt))
+            return cls(OnnxStudent(ckpt), quantize)
         try:
             module = StudentModule.load_from_checkpoint(
                 str(ckpt), map_location=str(cfg.get("device", "cpu")), weights_only=False
@@ -59,16 +75,24 @@ class StudentController:
                 f"{ckpt} is not a student checkpoint of this project ({type(exc).__name__}: {exc}); it comes from `python -m nser.train experiment=student_pretrain_sim`."
             ) from exc
         module.set_inference_precision(precision)
-        return cls(module)
+        return cls(module, quantize)
 
     def reset(self) -> None:
-        pass
+        self._carry = np.zeros(3)
 
     def __call__(self, obs: Observation) -> Decision:
         if obs.rgb is None:
             raise DataError("controller=student needs RGB frames, and the backend gave none.")
-        pcmd = np.asarray(self.module.predict_pcmd(obs.rgb), dtype=np.int64)
-        if not np.all(np.isfinite(pcmd)):
-            pcmd = np.zeros(3, np.int64)
-        pcmd = np.clip(pcmd, -100, 100)
-        return Decision(pcmd, pcmd.astype(float), None, None, None, None, True)
+        if self.quantize == "round":
+            raw = np.asarray(self.module.predict_pcmd(obs.rgb), dtype=np.float64)
+        else:
+            raw = np.asarray(self.module.predict_pcmd(obs.rgb, rounded=False), np.float64)
+        if raw.shape != (3,) or not np.all(np.isfinite(raw)):
+            self._carry = np.zeros(3)  # garbage in: hover, and forget the carried error
+            raw = pcmd = np.zeros(3, np.int64)
+        else:
+            want = raw + self._carry if self.quantize == "error_feedback" else raw
+            pcmd = round_pcmd(want)
+            if self.quantize == "error_feedback":
+                self._carry = np.clip(want - pcmd, -0.5, 0.5)
+        return Decision(pcmd, raw.astype(float), None, None, None, None, True)

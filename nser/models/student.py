@@ -319,8 +319,9 @@ class StudentModule(L.LightningModule):
         return chosen
 
     @torch.inference_mode()
-    def predict_pcmd(self, rgb: np.ndarray) -> np.ndarray:
-        """One RGB uint8 frame (H, W, 3) → integer PCMD (roll, pitch, yaw), shape (3,).
+    def predict_pcmd(self, rgb: np.ndarray, rounded: bool = True) -> np.ndarray:
+        """One RGB uint8 frame (H, W, 3) → integer PCMD (roll, pitch, yaw), shape (3,); with
+        ``rounded=False`` the de-normalised command before rounding (float64).
 
         Same preprocessing as training (:func:`nser.data.student_data.preprocess`), eval-mode
         batch norm, this checkpoint's bounds, :attr:`inference_precision` (fp32 by default).
@@ -336,4 +337,6 @@ class StudentModule(L.LightningModule):
                 y = self(x)[0].float()
         finally:
             self.train(was_training)
+        if not rounded:
+            return _denormalize_t(y, self.bound_lo, self.bound_hi).cpu().numpy().astype(np.float64)
         return self.to_pcmd(y).cpu().numpy().astype(np.int64)

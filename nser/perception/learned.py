@@ -15,6 +15,7 @@ from nser.geometry.camera import Intrinsics, pixel_scale
 from nser.geometry.obb import keypoints_from_parts
 from nser.perception.base import Observation, PerceptionResult
 from nser.perception.oracle import MIN_CAR_PIXELS
+from nser.perception.yolo import refine_kwargs
 
 
 def _checkpoint(value: Any, key: str, experiment: str) -> str:
@@ -50,7 +51,11 @@ class LearnedPerception:
         split = _checkpoint(cfg.get("splitter_checkpoint"), "splitter_checkpoint", "splitter_sim")
         device = str(cfg.get("device", "cpu"))
         seg = YoloSegmenter(
-            yolo, imgsz=int(cfg.get("imgsz", 320)), conf=float(cfg.get("conf", 0.75)), device=device
+            yolo,
+            imgsz=int(cfg.get("imgsz", 320)),
+            conf=float(cfg.get("conf", 0.75)),
+            device=device,
+            **refine_kwargs(cfg.get("mask_refine")),
         )
         sp = SplitterPredictor(split, device=device, mode=cfg.get("splitter_mode"))
         return cls(seg, sp, intr.width, float(cfg.get("min_car_pixels", MIN_CAR_PIXELS)))

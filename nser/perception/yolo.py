@@ -1,5 +1,6 @@
 """YOLO11n-seg through ultralytics: offline training on the twin's YOLO-seg export, and the
-inference wrapper the teacher uses (confidence gate 0.75, best instance, full-resolution mask).
+inference wrapper the teacher uses (confidence gate 0.75, best instance, full-resolution mask,
+its boundary refined on the frame's edges by a guided filter: :mod:`nser.perception.refine`).
 
 Models are built from ``yolo11n-seg.yaml`` (no pretrained weights exist offline) or from a
 ``.pt`` file the user gives; a ``.pt`` name that is not on disk is refused before ultralytics can
@@ -18,7 +19,9 @@ import cv2
 import numpy as np
 
 from nser._offline import disable_ultralytics_sync, ensure_offline
-from nser.core.errors import DataError
+from nser.core.errors import ConfigError, DataError
+from nser.data.runs import mask_polygon
+from nser.perception.refine import REFINE_EPS, REFINE_RADIUS, refine_mask
 
 log = logging.getLogger(__name__)
 
@@ -134,16 +137,69 @@ class Segmentation:
     mask: np.ndarray  # (H, W) bool at the frame's resolution
     confidence: float
     polygon: np.ndarray  # (N, 2) pixel coordinates
+    raw_mask: np.ndarray | None = None  # ultralytics' own mask (before refinement), when refined
+
+
+def mask_logits(proto, coeffs, input_hw, frame_hw):
+    """(N, H, W) float mask logits at the frame's resolution from YOLO-seg prototypes
+    (C, h, w) and instance coefficients (N, C): upsampled to the letterboxed input size, the
+    padding cut off, resized to the frame (ultralytics thresholds the same logits at 0)."""
+    import torch.nn.functional as F
+    from ultralytics.utils import ops
+
+    c, mh, mw = proto.shape
+    x = (coeffs.float() @ proto.float().view(c, -1)).view(1, -1, mh, mw)
+    x = F.interpolate(x, size=tuple(input_hw), mode="bilinear", align_corners=False)
+    return ops.scale_masks(x, tuple(frame_hw))[0]
+
+
+def _logits_predictor():
+    """ultralytics' segmentation predictor that also keeps each result's full-resolution mask
+    logits (``result.mask_logits``, (N, H, W)), which its binary masks throw away."""
+    import torch
+    from ultralytics.engine.results import Results
+    from ultralytics.models.yolo.segment.predict import SegmentationPredictor
+    from ultralytics.utils import ops
+
+    class LogitsPredictor(SegmentationPredictor):
+        def construct_result(self, pred, img, orig_img, img_path, proto):
+            if pred.shape[0] == 0 or not self.args.retina_masks:
+                return super().construct_result(pred, img, orig_img, img_path, proto)
+            pred[:, :4] = ops.scale_boxes(img.shape[2:], pred[:, :4], orig_img.shape)
+            logits = mask_logits(proto, pred[:, 6:], img.shape[2:], orig_img.shape[:2])
+            masks = ops.crop_mask((logits > 0).to(torch.uint8), pred[:, :4])
+            keep = masks.amax((-2, -1)) > 0
+            pred, masks, logits = pred[keep], masks[keep], logits[keep]
+            r = Results(
+                orig_img, path=img_path, names=self.model.names, boxes=pred[:, :6], masks=masks
+            )
+            r.mask_logits = logits
+            return r
+
+    return LogitsPredictor
 
 
 class YoloSegmenter:
     """Car segmentation of RGB frames: best instance above the confidence gate, or None."""
 
     def __init__(
-        self, weights: str, imgsz: int = 640, conf: float = CONF_GATE, device: str = "cpu"
+        self,
+        weights: str,
+        imgsz: int = 640,
+        conf: float = CONF_GATE,
+        device: str = "cpu",
+        refine_radius: int = REFINE_RADIUS,
+        refine_eps: float = REFINE_EPS,
     ) -> None:
+        if not (isinstance(refine_radius, int) and refine_radius >= 0):
+            raise ConfigError(
+                f"mask_refine.radius={refine_radius!r} must be an integer >= 0 (0: no refinement)."
+            )
+        if not float(refine_eps) > 0:
+            raise ConfigError(f"mask_refine.eps={refine_eps!r} must be > 0.")
         self.model = _yolo(weights)
         self.imgsz, self.conf, self.device = int(imgsz), float(conf), device
+        self.refine_radius, self.refine_eps = int(refine_radius), float(refine_eps)
         names = getattr(self.model, "names", None) or {}
         if self.model.task != "segment":
             raise DataError(
@@ -160,11 +216,25 @@ class YoloSegmenter:
             retina_masks=True,
             verbose=False,
             device=self.device,
+            predictor=_logits_predictor() if self.refine_radius else None,
         )[0]
         if r.masks is None or r.boxes is None or len(r.boxes) == 0:
             return None
         i = int(r.boxes.conf.argmax())
         m = r.masks.data[i].cpu().numpy() > 0.5
+        logits = getattr(r, "mask_logits", None)
+        if self.refine_radius and logits is not None:
+            fine = refine_mask(
+                rgb,
+                logits[i].cpu().numpy(),
+                r.boxes.xyxy[i].cpu().numpy(),
+                self.refine_radius,
+                self.refine_eps,
+            )
+            poly = mask_polygon(fine, min_pixels=1)
+            return Segmentation(
+                fine, float(r.boxes.conf[i]), poly if poly is not None else np.zeros((0, 2)), m
+            )
         if m.shape != rgb.shape[:2]:  # retina masks are at the input size; guard anyway
             m = (
                 cv2.resize(
@@ -176,6 +246,15 @@ class YoloSegmenter:
             )
         poly = r.masks.xy[i] if r.masks.xy else np.zeros((0, 2))
         return Segmentation(m, float(r.boxes.conf[i]), np.asarray(poly))
+
+
+def refine_kwargs(refine: Mapping[str, Any] | None) -> dict[str, Any]:
+    """YoloSegmenter keyword arguments from a ``mask_refine`` config block (None: defaults)."""
+    refine = refine or {}
+    return {
+        "refine_radius": int(refine.get("radius", REFINE_RADIUS)),
+        "refine_eps": float(refine.get("eps", REFINE_EPS)),
+    }
 
 
 def mask_iou(a: np.ndarray, b: np.ndarray) -> float:

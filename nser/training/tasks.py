@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import logging
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
@@ -45,17 +46,25 @@ def held_out_frames(runs: list[Path], max_frames: int, min_pixels: int = 60):
 
 
 def evaluate_segmenter(
-    weights: str, root: str | Path, imgsz: int, conf: float, max_frames: int
+    weights: str,
+    root: str | Path,
+    imgsz: int,
+    conf: float,
+    max_frames: int,
+    refine: Mapping[str, Any] | None = None,
 ) -> dict[str, Any]:
-    """Car-mask IoU of the YOLO wrapper on held-out twin frames (a miss counts as IoU 0)."""
-    from nser.perception.yolo import YoloSegmenter, mask_iou
+    """Car-mask IoU of the YOLO wrapper on held-out twin frames (a miss counts as IoU 0), with
+    its mask refinement (``refine``: radius, eps) and, beside it, of ultralytics' own masks."""
+    from nser.perception.yolo import YoloSegmenter, mask_iou, refine_kwargs
 
-    seg = YoloSegmenter(weights, imgsz=imgsz, conf=conf)
-    ious, hits = [], 0
+    seg = YoloSegmenter(weights, imgsz=imgsz, conf=conf, **refine_kwargs(refine))
+    ious, raw, hits = [], [], 0
     for rgb, part in held_out_frames(val_runs(root), max_frames):
         r = seg(rgb)
         hits += r is not None
         ious.append(mask_iou(r.mask, part > 0) if r is not None else 0.0)
+        raw_mask = None if r is None else (r.mask if r.raw_mask is None else r.raw_mask)
+        raw.append(mask_iou(raw_mask, part > 0) if raw_mask is not None else 0.0)
     if not ious:
         raise DataError(
             f"no held-out frame with a visible car under {root}; generate val runs (generate.val_runs > 0)."
@@ -63,6 +72,7 @@ def evaluate_segmenter(
     return {
         "mask_iou": float(np.mean(ious)),
         "mask_iou_detected": float(np.mean([i for i in ious if i > 0])) if hits else 0.0,
+        "mask_iou_unrefined": float(np.mean(raw)),
         "detection_rate": hits / len(ious),
         "frames": len(ious),
     }
@@ -124,6 +134,7 @@ def train_yolo_task(c: dict, out: Path) -> dict[str, Any]:
             int(y["imgsz"]),
             float(y["eval"]["conf"]),
             int(y["eval"]["max_frames"]),
+            y["eval"].get("mask_refine"),
         )
         held = {f"held_out/{k}": v for k, v in ev.items()}
         log_metrics(loggers, held, step=int(y["epochs"]))
@@ -260,6 +271,7 @@ def train_student_task(c: dict, out: Path) -> dict[str, Any]:
         seed=int(c.get("seed", 0)),
         image_size=int(d["image_size"]),
         val_label_tables=d.get("val_labels"),
+        hflip=float(d.get("hflip", 0.0)),
     )
     # resolve the bounds once (a preset, computed from the tables, or the init checkpoint's) so the
     # module and the data module record the same numbers

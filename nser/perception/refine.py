@@ -1,0 +1,66 @@
+"""Edge-aware refinement of soft masks (pure numpy / OpenCV, no I/O).
+
+YOLO-seg masks are linear combinations of prototypes at ¼ of the network's input, upsampled
+bilinearly: their boundary is smooth but ≈ 1–2 px off the car's real edge, which costs ≈ 0.1 of
+IoU on a 2,000-pixel car. The guided filter (He, Sun & Tang, ECCV 2010) fits the soft mask
+locally as an affine function of the frame's colours, so the 0.5 level set moves onto the image
+edges while flat regions keep their value.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+REFINE_RADIUS = 3  # px; chosen on twin training frames (radius 2–5, eps 1e-3–5e-2 tried)
+REFINE_EPS = 1e-3  # regularisation of the colour covariance (guide in [0, 1])
+REFINE_MARGIN = 8  # px of context around the detection box the filter works in
+
+
+def guided_filter(guide: np.ndarray, p: np.ndarray, radius: int, eps: float) -> np.ndarray:
+    """Colour guided filter of ``p`` (H, W) by ``guide`` (H, W, 3) float in [0, 1]."""
+    g = np.asarray(guide, dtype=np.float32)
+    p = np.asarray(p, dtype=np.float32)
+    if g.ndim != 3 or g.shape[2] != 3 or g.shape[:2] != p.shape:
+        raise ValueError(f"guide {g.shape} must be (H, W, 3) with p's (H, W) = {p.shape}")
+    k = (2 * int(radius) + 1,) * 2
+
+    def box(x: np.ndarray) -> np.ndarray:
+        return cv2.boxFilter(x, -1, k, borderType=cv2.BORDER_REFLECT)
+
+    mean_g = [box(g[..., c]) for c in range(3)]
+    mean_p = box(p)
+    cov = np.stack([box(g[..., c] * p) - mean_g[c] * mean_p for c in range(3)], axis=-1)
+    sigma = np.empty(p.shape + (3, 3), np.float32)
+    for i in range(3):
+        for j in range(i, 3):
+            sigma[..., i, j] = sigma[..., j, i] = box(g[..., i] * g[..., j]) - mean_g[i] * mean_g[j]
+    sigma += float(eps) * np.eye(3, dtype=np.float32)
+    a = np.linalg.solve(sigma, cov[..., None])[..., 0]
+    b = mean_p - sum(a[..., c] * mean_g[c] for c in range(3))
+    return sum(box(a[..., c]) * g[..., c] for c in range(3)) + box(b)
+
+
+def refine_mask(
+    rgb: np.ndarray,
+    logits: np.ndarray,
+    box: np.ndarray,
+    radius: int = REFINE_RADIUS,
+    eps: float = REFINE_EPS,
+    margin: int = REFINE_MARGIN,
+) -> np.ndarray:
+    """Binary (H, W) mask: the guided-filtered sigmoid of ``logits`` (H, W) above 0.5, inside the
+    box (x1, y1, x2, y2) grown by ``margin``; ``radius`` 0 only thresholds the logits there."""
+    h, w = logits.shape
+    x1, y1, x2, y2 = np.asarray(box, dtype=np.float64)
+    c0, r0 = max(0, int(np.floor(x1)) - margin), max(0, int(np.floor(y1)) - margin)
+    c1, r1 = min(w, int(np.ceil(x2)) + margin), min(h, int(np.ceil(y2)) + margin)
+    out = np.zeros((h, w), dtype=bool)
+    if c1 <= c0 or r1 <= r0:
+        return out
+    prob = 1.0 / (1.0 + np.exp(-np.clip(logits[r0:r1, c0:c1], -30, 30)))
+    if radius > 0:
+        guide = rgb[r0:r1, c0:c1].astype(np.float32) / 255.0
+        prob = guided_filter(guide, prob, radius, eps)
+    out[r0:r1, c0:c1] = prob > 0.5
+    return out
