@@ -123,13 +123,15 @@ STAGES: tuple[Stage, ...] = (
     Stage(
         "finetune",
         "train",
-        ("train_student", "label_shifted"),
+        ("train_student", "label_shifted", "label"),
         lambda o: [
             "experiment=student_finetune_real",
-            f"data.labels=[{_dir(o, 'label_shifted')}/labels.csv]",
+            # the shifted labels plus the sim ones the student was pretrained on (rehearsal: on
+            # the shifted ones alone it forgot how to leave the front poses; README)
+            f"data.labels=[{_dir(o, 'label_shifted')}/labels.csv,{_dir(o, 'label')}/labels.csv]",
             f"init_checkpoint={_best(o, 'train_student')}",
         ],
-        "the student fine-tuned on the shifted domain",
+        "the student fine-tuned on the shifted domain (with the sim labels rehearsed)",
     ),
     Stage(
         "eval_teacher_oracle",

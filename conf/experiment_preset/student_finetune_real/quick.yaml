@@ -8,4 +8,4 @@ model:
   arch: student_fast
 trainer:
   precision: 32-true     # student_fast trains fastest in fp32 channels-last (bf16 gains nothing)
-  max_epochs: 4
+  max_epochs: 2          # the pipeline rehearses the sim labels too: 2 epochs ≈ 4 on the shifted alone
