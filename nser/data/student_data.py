@@ -248,13 +248,14 @@ class StudentDataset(Dataset):
         self.hflip = float(hflip)
         self.rng = np.random.default_rng(seed)
         self.mirror_labels = normalize(self.cmds * MIRROR_SIGNS, bounds).astype(np.float32)
-        outside = int(((self.cmds < bounds.lo) | (self.cmds > bounds.hi)).any(axis=1).sum())
+        seen = np.concatenate([self.cmds, self.cmds * MIRROR_SIGNS]) if self.hflip else self.cmds
+        outside = int(((seen < bounds.lo) | (seen > bounds.hi)).any(axis=1).sum())
         if outside:
             log.warning(
-                "%d of %d frames have commands outside the label bounds %s; their labels are "
-                "clipped to [-1, 1]. Use bounds='computed' to cover them.",
+                "%d of %d frames (mirrored ones included) have commands outside the label bounds "
+                "%s; their labels are clipped to [-1, 1]. Use bounds='computed' to cover them.",
                 outside,
-                len(self.cmds),
+                len(seen),
                 bounds,
             )
 

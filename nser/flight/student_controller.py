@@ -26,13 +26,14 @@ from nser.geometry.camera import Intrinsics
 from nser.perception.base import Observation
 
 QUANTIZERS = ("round", "error_feedback")
+DEFAULT_QUANTIZE = "error_feedback"  # measured better near the goal (README, student section)
 
 
 class StudentController:
     termination_rule = "student"
     needs_rgb = True
 
-    def __init__(self, module: Any, quantize: str = "round") -> None:
+    def __init__(self, module: Any, quantize: str = DEFAULT_QUANTIZE) -> None:
         if quantize not in QUANTIZERS:
             raise ConfigError(
                 f"controller.quantize={quantize!r} is unknown; choose one of {list(QUANTIZERS)}."
@@ -56,7 +57,7 @@ class StudentController:
                 f"student checkpoint {ckpt} does not exist; train one with `python -m nser.train experiment=student_pretrain_sim`."
             )
         precision = str(cfg.get("precision", "auto"))
-        quantize = str(cfg.get("quantize", "round"))
+        quantize = str(cfg.get("quantize", DEFAULT_QUANTIZE))
         if str(ckpt).endswith(".onnx"):
             from nser.deploy.onnx import OnnxStudent
 

@@ -13,7 +13,7 @@ import logging
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import cv2
 import numpy as np
@@ -22,6 +22,9 @@ from nser._offline import disable_ultralytics_sync, ensure_offline
 from nser.core.errors import ConfigError, DataError
 from nser.data.runs import mask_polygon
 from nser.perception.refine import REFINE_EPS, REFINE_RADIUS, refine_mask
+
+if TYPE_CHECKING:  # torch is imported lazily: the wrapper loads ultralytics only when used
+    import torch
 
 log = logging.getLogger(__name__)
 
@@ -140,7 +143,12 @@ class Segmentation:
     raw_mask: np.ndarray | None = None  # ultralytics' own mask (before refinement), when refined
 
 
-def mask_logits(proto, coeffs, input_hw, frame_hw):
+def mask_logits(
+    proto: torch.Tensor,
+    coeffs: torch.Tensor,
+    input_hw: tuple[int, int],
+    frame_hw: tuple[int, int],
+) -> torch.Tensor:
     """(N, H, W) float mask logits at the frame's resolution from YOLO-seg prototypes
     (C, h, w) and instance coefficients (N, C): upsampled to the letterboxed input size, the
     padding cut off, resized to the frame (ultralytics thresholds the same logits at 0)."""
