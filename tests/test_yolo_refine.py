@@ -74,6 +74,13 @@ def test_mask_logits_threshold_to_ultralytics_masks():
     assert (ours != theirs).mean() < 0.002
 
 
+def test_logits_predictor_is_one_class():
+    """ultralytics rebuilds its predictor (≈ 60 ms) whenever it is handed a different class."""
+    from nser.perception.yolo import _logits_predictor
+
+    assert _logits_predictor() is _logits_predictor()
+
+
 def test_segmenter_refine_arguments_are_checked():
     from nser.core.errors import ConfigError
     from nser.perception.yolo import YoloSegmenter

@@ -9,6 +9,7 @@ try to download it.
 
 from __future__ import annotations
 
+import functools
 import logging
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -161,9 +162,11 @@ def mask_logits(
     return ops.scale_masks(x, tuple(frame_hw))[0]
 
 
+@functools.cache
 def _logits_predictor():
     """ultralytics' segmentation predictor that also keeps each result's full-resolution mask
-    logits (``result.mask_logits``, (N, H, W)), which its binary masks throw away."""
+    logits (``result.mask_logits``, (N, H, W)), which its binary masks throw away. One class
+    for the process: ultralytics rebuilds its predictor whenever it is given a different one."""
     import torch
     from ultralytics.engine.results import Results
     from ultralytics.models.yolo.segment.predict import SegmentationPredictor
