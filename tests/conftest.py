@@ -42,6 +42,21 @@ def twin(sim_cfg, camera_cfg):
     t.close()
 
 
+PROCESS_NAMES = {"run_job", "subprocess", "Popen", "check_output"}
+
+
+def pytest_collection_modifyitems(config, items):
+    """Tests that start a job process belong to the ``e2e`` tier, whatever file they are in.
+
+    The default run (``python -m pytest``) is the fast in-process tier; CI runs every tier.
+    A test is in the e2e tier when its body calls :func:`run_job` or the subprocess module.
+    """
+    for item in items:
+        code = getattr(getattr(item, "function", None), "__code__", None)
+        if code is not None and PROCESS_NAMES & set(code.co_names):
+            item.add_marker(pytest.mark.e2e)
+
+
 if str(ROOT / "tests") not in sys.path:
     sys.path.insert(0, str(ROOT / "tests"))
 
