@@ -24,6 +24,7 @@ from nser.ibvs import (
     reduced_interaction,
     to_pcmd,
 )
+from nser.ibvs.commands import _UNCLAMPED_GUARD as UNCLAMPED_GUARD
 from nser.ibvs.law import MAX_COND, condition_number
 
 SIMPLE = Intrinsics(640, 360, 500.0, 320.0, 180.0)  # round numbers for hand computations
@@ -259,10 +260,15 @@ def test_controller_validation() -> None:
         GainSchedule(far=(1.0, 1.0))
 
 
+def _limits(cfg: CommandConfig) -> np.ndarray:
+    """What |PCMD| may reach: the clamps, or, unclamped (the authors'), the overflow guard."""
+    return np.full(3, UNCLAMPED_GUARD) if cfg.bounds is None else np.asarray(cfg.bounds)
+
+
 def _assert_safe(step, cfg: CommandConfig) -> None:
     assert np.all(np.isfinite(step.v))
     assert step.pcmd.dtype.kind == "i" and step.pcmd.shape == (3,)
-    assert np.all(np.abs(step.pcmd) <= np.asarray(cfg.bounds))
+    assert np.all(np.abs(step.pcmd) <= _limits(cfg))
     if step.valid:
         assert np.all(np.isfinite(step.error)) and math.isfinite(step.error_norm)
         assert math.isfinite(step.cond)
@@ -384,6 +390,10 @@ def test_non_finite_velocity_gives_zero_command() -> None:
         ({"rounding": "floor"}, "rounding"),
         ({"bounds": (100, 100)}, "bounds"),
         ({"bounds": (100, 150, 100)}, "bounds"),
+        ({"dead_zone_test": "before"}, "dead_zone_test"),
+        ({"small_velocity": (0.005, 0.002)}, "small_velocity"),
+        ({"small_velocity": (0.0, 0.002)}, "small_velocity"),
+        ({"small_velocity": (0.002,)}, "small_velocity"),
     ],
 )
 def test_command_config_validation(kwargs: dict, field: str) -> None:
@@ -396,10 +406,105 @@ def test_command_config_validation(kwargs: dict, field: str) -> None:
 def test_property_to_pcmd_is_bounded_int(v: np.ndarray) -> None:
     for cfg in (CommandConfig(), CommandConfig.authors(), CommandConfig(bounds=(5, 0, 50))):
         cmd = to_pcmd(v, cfg)
-        assert cmd.dtype.kind == "i" and np.all(np.abs(cmd) <= np.asarray(cfg.bounds))
+        assert cmd.dtype.kind == "i" and np.all(np.abs(cmd) <= _limits(cfg))
 
 
 @given(p=arrays(np.int64, (3,), elements=st.integers(-100, 100)))
 def test_property_pcmd_round_trip(p: np.ndarray) -> None:
     cfg = CommandConfig(yaw_dead_zone=0.0)
     assert np.array_equal(to_pcmd(pcmd_to_velocity(p, cfg), cfg), p)
+
+
+# ---------------------------------------------------------------- the authors' conversion
+
+YAW_PCT = math.radians(60.0) / 100.0  # rad/s per yaw % (60°/s at 100 %)
+
+# (rule, (vx, vy, ωz), the authors' [roll, pitch, yaw]) — computed by hand from their rule.
+AUTHORS_CASES = [
+    # roll = ceil(100·vx/2), pitch = ceil(−100·vy/2): ceil, not half away from zero
+    ("ceil roll +", (0.0601, 0.0, 0.0), (4, 0, 0)),  # ceil(3.005)
+    ("ceil roll −", (-0.0601, 0.0, 0.0), (-3, 0, 0)),  # ceil(−3.005)
+    ("ceil pitch, vy > 0 → back", (0.0, 0.0601, 0.0), (0, -3, 0)),  # ceil(−3.005)
+    ("ceil pitch, vy < 0 → forward", (0.0, -0.0601, 0.0), (0, 4, 0)),  # ceil(3.005)
+    ("tiny +vx ceils to 1 (below the band)", (0.0019, 0.0, 0.0), (1, 0, 0)),
+    ("tiny −vx ceils to 0 (below the band)", (-0.0019, 0.0, 0.0), (0, 0, 0)),
+    # small-velocity rule: 0.002 ≤ |v| ≤ 0.005 m/s → roll sign(vx), pitch +1 for vy < 0 else −1
+    ("band roll +", (0.003, 0.0, 0.0), (1, 0, 0)),
+    ("band roll − (ceil would give 0)", (-0.003, 0.0, 0.0), (-1, 0, 0)),
+    ("band roll lower edge", (-0.002, 0.0, 0.0), (-1, 0, 0)),
+    ("band roll upper edge", (-0.005, 0.0, 0.0), (-1, 0, 0)),
+    ("above the band: ceil again", (-0.0051, 0.0, 0.0), (0, 0, 0)),  # ceil(−0.255)
+    ("band pitch, vy > 0 (ceil would give 0)", (0.0, 0.003, 0.0), (0, -1, 0)),
+    ("band pitch, vy < 0", (0.0, -0.003, 0.0), (0, 1, 0)),
+    ("band on both axes", (-0.004, 0.004, 0.0), (-1, -1, 0)),
+    # yaw = 100·ωz/60°/s; dead zone |yaw| < 8 on the unrounded value, then ceil
+    ("yaw 7.6 %: dead zone before ceil", (0.0, 0.0, 7.6 * YAW_PCT), (0, 0, 0)),  # ceil → 8
+    ("yaw −7.9 %: dead zone", (0.0, 0.0, -7.9 * YAW_PCT), (0, 0, 0)),
+    ("yaw 8.3 % ceils up", (0.0, 0.0, 8.3 * YAW_PCT), (0, 0, 9)),
+    ("yaw −8.3 % ceils toward 0", (0.0, 0.0, -8.3 * YAW_PCT), (0, 0, -8)),
+    ("dead zone is yaw only", (0.002, -0.002, 7.0 * YAW_PCT), (1, 1, 0)),
+    # no clamp: the conversion keeps commands beyond ±100 % (the sender saturates them)
+    ("no clamp roll", (3.0, 0.0, 0.0), (150, 0, 0)),
+    ("no clamp pitch", (0.0, -5.0, 0.0), (0, 250, 0)),
+    ("no clamp yaw", (0.0, 0.0, -2.5 * 100 * YAW_PCT), (0, 0, -250)),
+    # ours: a non-finite law output is a hover (their ceil would raise)
+    ("non-finite → hover", (np.nan, 0.1, 0.1), (0, 0, 0)),
+]
+
+
+@pytest.mark.parametrize(
+    ("rule", "v", "expected"), AUTHORS_CASES, ids=[c[0] for c in AUTHORS_CASES]
+)
+def test_authors_conversion_table(rule: str, v: tuple, expected: tuple) -> None:
+    assert to_pcmd(v, CommandConfig.authors()).tolist() == list(expected), rule
+
+
+def test_authors_rules_differ_from_ours_where_they_should() -> None:
+    """Each of the authors' rules changes a command that our default conversion gives otherwise."""
+    ours, a = CommandConfig(), CommandConfig.authors()
+    assert (
+        to_pcmd((0.0, 0.0, 7.6 * YAW_PCT), CommandConfig(yaw_dead_zone=8, rounding="ceil"))[2] == 8
+    )
+    assert to_pcmd((0.0, 0.0, 7.6 * YAW_PCT), a)[2] == 0  # dead zone on the unrounded yaw
+    assert to_pcmd((-0.003, 0.003, 0.0), ours).tolist() == [0, 0, 0]
+    assert to_pcmd((-0.003, 0.003, 0.0), a).tolist() == [-1, -1, 0]  # small-velocity rule
+    assert to_pcmd((3.0, 0.0, 0.0), ours).tolist() == [100, 0, 0]
+    assert to_pcmd((3.0, 0.0, 0.0), a).tolist() == [150, 0, 0]  # no clamp
+
+
+def _authors_scalar(v: tuple[float, float, float]) -> list[int]:
+    """The authors' rule written per component with Python's math.ceil (an independent check of
+    the vectorised conversion: signs of zero, band edges, order of dead zone and rounding)."""
+    vx, vy, wz = v
+    roll, pitch = math.ceil(100 * vx / 2), math.ceil(-100 * vy / 2)
+    yaw = 100 * wz / math.radians(60)
+    yaw = 0 if abs(yaw) < 8 else math.ceil(yaw)
+    if 0.002 <= abs(vx) <= 0.005:
+        roll = 1 if vx > 0 else -1
+    if 0.002 <= abs(vy) <= 0.005:
+        pitch = -1 if vy > 0 else 1
+    return [roll, pitch, yaw]
+
+
+@settings(max_examples=400, deadline=None)
+@given(
+    v=st.tuples(
+        st.floats(-0.02, 0.02) | st.floats(-5.0, 5.0),
+        st.floats(-0.02, 0.02) | st.floats(-5.0, 5.0),
+        st.floats(-0.3, 0.3) | st.floats(-3.0, 3.0),
+    )
+)
+def test_property_authors_conversion_matches_scalar_rule(v: tuple) -> None:
+    assert to_pcmd(v, CommandConfig.authors()).tolist() == _authors_scalar(v)
+
+
+def test_teacher_authors_config_is_the_authors_conversion() -> None:
+    from hydra import compose, initialize_config_dir
+
+    from nser.core.job import CONF_DIR
+    from nser.flight.controllers import command_config
+
+    with initialize_config_dir(str(CONF_DIR), version_base=None):
+        c = compose("evaluate", ["controller=teacher_authors"])
+    assert command_config(c.controller.commands) == CommandConfig.authors()
+    assert c.controller.ibvs.depth_model == "constant"

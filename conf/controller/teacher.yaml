@@ -15,3 +15,5 @@ commands:
   yaw_dead_zone: 4           # % (authors: 8; it dead-locks the front poses in a clean twin)
   rounding: symmetric        # symmetric | ceil (authors')
   bounds: [100, 100, 100]    # |roll|, |pitch|, |yaw| clamps (%)
+  dead_zone_test: rounded    # the dead zone tests the rounded yaw | unrounded (authors')
+  small_velocity: null       # [lo, hi] m/s: roll/pitch ±1 when lo ≤ |v| ≤ hi (authors': [0.002, 0.005])

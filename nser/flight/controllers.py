@@ -41,7 +41,11 @@ def command_config(c: Mapping[str, Any]) -> CommandConfig:
             max_yaw_rate_deg=float(c["max_yaw_rate_deg"]),
             yaw_dead_zone=float(c["yaw_dead_zone"]),
             rounding=str(c["rounding"]),
-            bounds=tuple(int(b) for b in c["bounds"]),
+            bounds=None if c["bounds"] is None else tuple(int(b) for b in c["bounds"]),
+            dead_zone_test=str(c.get("dead_zone_test", "rounded")),
+            small_velocity=None
+            if c.get("small_velocity") is None
+            else tuple(float(x) for x in c["small_velocity"]),
         )
     except ValueError as exc:
         raise ConfigError(f"controller.commands: {exc}") from exc

@@ -15,26 +15,43 @@ from numpy.typing import ArrayLike
 
 PCMD_LIMIT = 100  # PCMD values are percentages in [−100, 100]
 ROUNDING_MODES = ("symmetric", "ceil")
+DEAD_ZONE_TESTS = ("rounded", "unrounded")  # which yaw the dead zone looks at
+# Unclamped commands (bounds=None) stay far inside int64: a guard against overflow, not a clamp
+# (|v| would have to exceed 10⁷ m/s to reach it).
+_UNCLAMPED_GUARD = 1e9
 
-# The authors' scale constants: 2 m/s and 60°/s at 100 %; their yaw dead zone and rounding.
+# The authors' conversion (their ``TargetTrackerIBVS.calculate_movement``): 2 m/s and 60°/s at
+# 100 %; roll and pitch ceiled; the yaw dead zone (8 %) tested on the unrounded yaw, which is
+# then ceiled; roll/pitch forced to ±1 (the command's own sign) when 0.002 ≤ |v| ≤ 0.005 m/s;
+# no clamp (the drone's ±100 % range is enforced where the command is sent).
 AUTHORS_MAX_SPEED = 2.0
 AUTHORS_MAX_YAW_RATE_DEG = 60.0
 AUTHORS_YAW_DEAD_ZONE = 8.0
 AUTHORS_ROUNDING = "ceil"
-# Our default: the 8 % dead zone and ceil dead-lock front starts / bias one side (DESIGN §5).
+AUTHORS_DEAD_ZONE_TEST = "unrounded"
+AUTHORS_SMALL_VELOCITY = (0.002, 0.005)  # m/s
+# Our default: the 8 % dead zone and ceil dead-lock front starts / bias one side in the clean twin.
 DEFAULT_YAW_DEAD_ZONE = 4.0
 DEFAULT_ROUNDING = "symmetric"
 
 
 @dataclass(frozen=True)
 class CommandConfig:
-    """Scales, rounding, yaw dead zone (|yaw %| below it → 0) and per-axis clamps (roll, pitch, yaw)."""
+    """How (vx, vy, ωz) becomes integer PCMD percentages, one field a rule.
+
+    ``yaw_dead_zone``: |yaw %| below it → 0, tested on the rounded (``dead_zone_test="rounded"``)
+    or the unrounded yaw (the authors'); ``small_velocity`` = (lo, hi) m/s: roll/pitch become ±1
+    when lo ≤ |v| ≤ hi (the authors'; ``None``: no such rule); ``bounds``: per-axis clamps
+    (roll, pitch, yaw), ``None`` for none (the authors').
+    """
 
     max_speed: float = AUTHORS_MAX_SPEED
     max_yaw_rate_deg: float = AUTHORS_MAX_YAW_RATE_DEG
     yaw_dead_zone: float = DEFAULT_YAW_DEAD_ZONE
     rounding: str = DEFAULT_ROUNDING
-    bounds: tuple[int, int, int] = (PCMD_LIMIT, PCMD_LIMIT, PCMD_LIMIT)
+    bounds: tuple[int, int, int] | None = (PCMD_LIMIT, PCMD_LIMIT, PCMD_LIMIT)
+    dead_zone_test: str = "rounded"
+    small_velocity: tuple[float, float] | None = None
 
     def __post_init__(self) -> None:
         for name in ("max_speed", "max_yaw_rate_deg"):
@@ -46,20 +63,48 @@ class CommandConfig:
             raise ValueError(f"yaw_dead_zone={dz!r}: must be a number in [0, {PCMD_LIMIT}] (%)")
         if self.rounding not in ROUNDING_MODES:
             raise ValueError(f"rounding={self.rounding!r}: must be one of {ROUNDING_MODES}")
-        b = tuple(self.bounds)
-        if len(b) != 3 or not all(
-            isinstance(x, (int, np.integer)) and not isinstance(x, bool) and 0 <= x <= PCMD_LIMIT
-            for x in b
-        ):
+        if self.dead_zone_test not in DEAD_ZONE_TESTS:
             raise ValueError(
-                f"bounds={self.bounds!r}: must be 3 integers (roll, pitch, yaw) in [0, {PCMD_LIMIT}]"
+                f"dead_zone_test={self.dead_zone_test!r}: must be one of {DEAD_ZONE_TESTS}"
             )
-        object.__setattr__(self, "bounds", tuple(int(x) for x in b))
+        if self.bounds is not None:
+            b = tuple(self.bounds)
+            if len(b) != 3 or not all(
+                isinstance(x, (int, np.integer))
+                and not isinstance(x, bool)
+                and 0 <= x <= PCMD_LIMIT
+                for x in b
+            ):
+                raise ValueError(
+                    f"bounds={self.bounds!r}: must be 3 integers (roll, pitch, yaw) in "
+                    f"[0, {PCMD_LIMIT}], or null for no clamp"
+                )
+            object.__setattr__(self, "bounds", tuple(int(x) for x in b))
+        if self.small_velocity is not None:
+            sv = tuple(self.small_velocity)
+            if not (
+                len(sv) == 2
+                and all(isinstance(x, (int, float)) and math.isfinite(x) for x in sv)
+                and 0 < sv[0] <= sv[1]
+            ):
+                raise ValueError(
+                    f"small_velocity={self.small_velocity!r}: must be [lo, hi] m/s with "
+                    "0 < lo <= hi, or null for no small-velocity rule"
+                )
+            object.__setattr__(self, "small_velocity", (float(sv[0]), float(sv[1])))
 
     @classmethod
     def authors(cls) -> CommandConfig:
-        """The authors' settings: yaw dead zone 8 %, ``ceil`` rounding."""
-        return cls(yaw_dead_zone=AUTHORS_YAW_DEAD_ZONE, rounding=AUTHORS_ROUNDING)
+        """The authors' conversion, rule for rule (see the module constants)."""
+        return cls(
+            max_speed=AUTHORS_MAX_SPEED,
+            max_yaw_rate_deg=AUTHORS_MAX_YAW_RATE_DEG,
+            yaw_dead_zone=AUTHORS_YAW_DEAD_ZONE,
+            rounding=AUTHORS_ROUNDING,
+            bounds=None,
+            dead_zone_test=AUTHORS_DEAD_ZONE_TEST,
+            small_velocity=AUTHORS_SMALL_VELOCITY,
+        )
 
     @property
     def scale(self) -> np.ndarray:
@@ -82,19 +127,29 @@ def _round(x: np.ndarray, mode: str) -> np.ndarray:
 def to_pcmd(v: ArrayLike, cfg: CommandConfig | None = None) -> np.ndarray:
     """Integer PCMD (3,) [roll, pitch, yaw] of camera-frame (vx, vy, ωz); zeros if non-finite.
 
-    The dead zone applies to the rounded yaw (the integer that would be sent).
+    Order: scale → clamp (if bounds) → round → yaw dead zone (on the rounded or the unrounded
+    yaw) → small-velocity rule (roll/pitch ±1, the sign of the command) → clamp (if bounds).
     """
     cfg = cfg or CommandConfig()
     x = np.asarray(v, dtype=float).reshape(-1)
     if x.shape != (3,) or not np.all(np.isfinite(x)):
         return np.zeros(3, dtype=np.int64)
     with np.errstate(over="ignore", invalid="ignore"):
-        pct = x * cfg.scale
-    bounds = np.asarray(cfg.bounds, dtype=float)
-    pct = np.clip(np.nan_to_num(pct, nan=0.0), -bounds, bounds)  # clamp first: no overflow
+        pct = np.nan_to_num(x * cfg.scale, nan=0.0)
+    if cfg.bounds is None:
+        bounds = np.full(3, _UNCLAMPED_GUARD)
+    else:
+        bounds = np.asarray(cfg.bounds, dtype=float)
+    pct = np.clip(pct, -bounds, bounds)  # clamp first: no overflow
     cmd = _round(pct, cfg.rounding)
-    if abs(cmd[2]) < cfg.yaw_dead_zone:
+    yaw = cmd[2] if cfg.dead_zone_test == "rounded" else pct[2]
+    if abs(yaw) < cfg.yaw_dead_zone:
         cmd[2] = 0.0
+    if cfg.small_velocity is not None:
+        lo, hi = cfg.small_velocity
+        for i in (0, 1):
+            if lo <= abs(x[i]) <= hi:
+                cmd[i] = np.sign(pct[i])  # roll: sign(vx); pitch: −sign(vy)
     return np.clip(cmd, -bounds, bounds).astype(np.int64)
 
 
