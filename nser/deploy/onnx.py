@@ -34,20 +34,22 @@ def _require_onnx() -> None:
     try:
         import onnx  # noqa: F401
         import onnxruntime  # noqa: F401
-    except ImportError as exc:  # pragma: no cover - both are dependencies of nser
+    except ImportError as exc:
         raise ConfigError(
-            f"ONNX export needs the packages onnx, onnxscript and onnxruntime ({exc}); "
-            'reinstall nser with `pip install -e ".[dev]"`.'
+            f"the ONNX student needs the packages onnx, onnxscript and onnxruntime ({exc}), "
+            'which the `onnx` extra brings: `pip install -e ".[onnx]"` (`.[dev]` includes it). '
+            "They cannot go into the drone environment (parrot-olympe pins protobuf 3.19.4): "
+            "fly a .ckpt checkpoint there."
         ) from exc
 
 
 def export_student_onnx(module: Any, path: str | os.PathLike, opset: int = OPSET) -> Path:
     """Write a :class:`~nser.models.student.StudentModule` to ``path`` (atomic: a temporary
     file is renamed into place), with its bounds and input size in the metadata."""
+    _require_onnx()
     import onnx
     import torch
 
-    _require_onnx()
     path = Path(path)
     # a contiguous fp32 copy: a module prepared for bf16 / channels-last inference keeps its layout
     net = copy.deepcopy(module.net).eval().cpu().to(memory_format=torch.contiguous_format)
