@@ -28,12 +28,14 @@ from omegaconf import DictConfig
 from nser.core.errors import ConfigError, DataError
 from nser.core.io import atomic_write_text, read_json, write_json
 from nser.core.job import cli, parallel, to_container
+from nser.core.resume import check_folder, identify_files
+from nser.core.schema import validate_config
 from nser.flight.goal import save_goal
 from nser.flight.loop import fly
 from nser.flight.session import Session, build_session
-from nser.report.metrics import flight_metrics, metrics_document
+from nser.report.metrics import error_source, log_metrics, metrics_document
 from nser.report.plots import evolution_plot, trajectories_plot
-from nser.report.tables import status_table, table3
+from nser.report.tables import percent, status_table, table3
 from nser.sim.poses import run_seed
 
 log = logging.getLogger(__name__)
@@ -62,9 +64,8 @@ def fly_one(cfg: dict, pose: str, k: int, flights_dir: str) -> dict:
         s.backend, s.controller, s.goal, cfg["flight"], pose, seed, monitor=s.monitor, video=video
     )
     df = pd.DataFrame(res.rows)
-    atomic_write_text(
-        Path(flights_dir) / f"{name}.csv", df.to_csv(index=False, float_format="%.6g")
-    )
+    csv = Path(flights_dir) / f"{name}.csv"
+    atomic_write_text(csv, df.to_csv(index=False, float_format="%.6g"))
     summary = {
         "pose": pose,
         "run": k,
@@ -72,7 +73,8 @@ def fly_one(cfg: dict, pose: str, k: int, flights_dir: str) -> dict:
         "frames": len(df),
         "start": res.start,
         "error": res.error,
-        **flight_metrics(df, res.status),
+        "error_source": error_source(cfg["controller"]["name"], s.monitor),
+        **log_metrics(csv, res.status, cfg["flight"]["termination"], s.backend.intr.width),
     }
     write_json(Path(flights_dir) / f"{name}.json", summary)  # last: marks the flight done
     return summary
@@ -142,6 +144,11 @@ def from_checkpoint(c: dict, overrides: list[str]) -> dict:
     if not ckpt:
         return c
     p = Path(str(ckpt))
+    if p.is_dir():
+        raise DataError(
+            f"ckpt={ckpt} is a folder, not a checkpoint file; give the best_checkpoint named in "
+            "the summary.json of a `python -m nser.train experiment=student_pretrain_sim` run."
+        )
     if not p.is_file():
         raise DataError(
             f"ckpt={ckpt} does not exist; give the best_checkpoint of a `python -m nser.train "
@@ -190,11 +197,23 @@ def from_checkpoint(c: dict, overrides: list[str]) -> dict:
     return c
 
 
+# what selects flights of the suite, not what they are: parts of a suite share one folder's key
+SELECTION_KEYS = ("poses", "runs_per_pose", "run_offset", "workers", "progress")
+
+
+def eval_material(c: dict) -> dict:
+    """What an evaluation folder's flights depend on: the whole job config (files by content)
+    except the keys that select flights and the record of where a checkpoint's domain came from."""
+    m = {k: v for k, v in c.items() if k not in ("checkpoint_run", "hydra")}
+    m["eval"] = {k: v for k, v in c["eval"].items() if k not in SELECTION_KEYS}
+    return identify_files(m)
+
+
 def run(cfg: DictConfig, out: Path) -> dict:
     c = from_checkpoint(to_container(cfg), _task_overrides())
     from nser.training.tracking import write_resolved_config
 
-    write_resolved_config(out, c, "evaluate")
+    validate_config(c)  # again: the sim/camera a checkpoint's run brought
     e = c["eval"]
     poses = list(e["poses"])
     unknown = [p for p in poses if p not in c["sim"]["poses"]]
@@ -210,19 +229,34 @@ def run(cfg: DictConfig, out: Path) -> dict:
     if len(set(poses)) != len(poses):
         raise ConfigError(f"eval.poses={poses} names a pose twice; list each pose once.")
     flights_dir = out / "flights"
+    check_folder(
+        out,
+        "evaluate",
+        eval_material(c),
+        has_results=any(flights_dir.glob("*.json")),
+        hint="Write to another folder (hydra.run.dir=DIR; by default each evaluation gets a new "
+        "one) or delete this one.",
+    )
+    write_resolved_config(out, c, "evaluate")
     flights_dir.mkdir(parents=True, exist_ok=True)
     # goal features once, in the parent, stored beside the results
     s = build_session(c)
     save_goal(out / "goal.json", s.goal, s.backend.intr, source=s.goal_source)
     twin = getattr(s.backend, "twin", None)
     car_size = [2 * twin.scene.car.half_length, 2 * twin.scene.car.half_width] if twin else None
+    width = s.backend.intr.width
     s.backend.close()
     jobs = [(p, k) for p in poses for k in range(offset, offset + int(e["runs_per_pose"]))]
     done = {}
     for p, k in jobs:
         f = flights_dir / f"{flight_name(p, k)}.json"
-        if f.is_file() and (flights_dir / f"{flight_name(p, k)}.csv").is_file():
-            done[(p, k)] = read_json(f)
+        csv = flights_dir / f"{flight_name(p, k)}.csv"
+        if f.is_file() and csv.is_file():
+            old = read_json(f)  # a finished flight: its metrics again, by today's definitions
+            done[(p, k)] = {
+                **old,
+                **log_metrics(csv, old["status"], c["flight"]["termination"], width),
+            }
     todo = [j for j in jobs if j not in done]
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn
 
@@ -267,8 +301,8 @@ def run(cfg: DictConfig, out: Path) -> dict:
     report(out, doc, c)
     m = doc["mean"]
     log.info(
-        "success %.0f %%, error %.1f px, IoU %.3f",
-        100 * m["success_rate"],
+        "success %s (converged %s, ended on a rule %s), error %.1f px, IoU %.3f",
+        *(percent(m[f"{k}_rate"]) for k in ("success", "converged", "terminated_by_rule")),
         m["error_px"] or float("nan"),
         m["iou"] or float("nan"),
     )

@@ -15,7 +15,7 @@ from nser.core.job import cli, to_container
 from nser.flight.goal import save_goal
 from nser.flight.loop import fly
 from nser.flight.session import build_session
-from nser.report.metrics import flight_metrics
+from nser.report.metrics import error_source, log_metrics
 
 log = logging.getLogger(__name__)
 
@@ -41,7 +41,9 @@ def run(cfg: DictConfig, out: Path) -> dict:
         s.backend.close()
     df = pd.DataFrame(res.rows)
     atomic_write_text(out / "flight.csv", df.to_csv(index=False, float_format="%.6g"))
-    m = flight_metrics(df, res.status)
+    m = log_metrics(
+        out / "flight.csv", res.status, c["flight"]["termination"], s.backend.intr.width
+    )
     log.info(
         "flight from %s: %s after %.1f s, error %.1f px",
         c["fly"]["pose"],
@@ -59,6 +61,7 @@ def run(cfg: DictConfig, out: Path) -> dict:
         "frames": len(df),
         "start": res.start,
         "error": res.error,
+        "error_source": error_source(c["controller"]["name"], s.monitor),
         **m,
     }
 

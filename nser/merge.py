@@ -138,6 +138,7 @@ def part_flights(d: Path, doc: dict) -> list[tuple[dict, Path]]:
 def run(cfg: DictConfig, out: Path) -> dict:
     from nser.evaluate import report
     from nser.report.metrics import metrics_document
+    from nser.report.tables import percent
 
     m = to_container(cfg)["merge"]
     dirs = part_dirs(m.get("parts"), m.get("sweep"))
@@ -194,10 +195,10 @@ def run(cfg: DictConfig, out: Path) -> dict:
     report(out, doc, c)
     mean = doc["mean"]
     log.info(
-        "merged %d parts, %d flights: success %.0f %%",
+        "merged %d parts, %d flights: success %s",
         len(dirs),
         doc["runs"],
-        100 * mean["success_rate"],
+        percent(mean["success_rate"]),
     )
     return {
         "metrics_json": str(out / "metrics.json"),

@@ -16,7 +16,7 @@ from nser.flight.goal import load_goal
 from nser.flight.loop import fly
 from nser.flight.session import build_session
 from nser.geometry.camera import Intrinsics
-from nser.report.metrics import flight_metrics
+from nser.report.metrics import arrival_px, flight_metrics
 
 
 def job_config(job: str, *overrides: str) -> dict:
@@ -43,8 +43,9 @@ def test_short_low_resolution_flight_converges(pose):
     finally:
         s.backend.close()
     df = pd.DataFrame(res.rows)
-    m = flight_metrics(df, res.status)
+    m = flight_metrics(df, res.status, arrival_px(cfg["flight"]["termination"], 320))
     assert res.status == "hard", res.status
+    assert m["converged"] and m["success"] and m["final_error_px"] <= 20.0  # 40 px at 640
     assert m["error_px"] < 15.0  # 30 px at 640 → 15 px at 320
     assert m["iou"] > 0.5
     assert (

@@ -1,7 +1,7 @@
 """The pipeline's report: one markdown page and one self-contained HTML page (images inline).
 
 Sections: the stages (status, time, folder), perception quality, paper Table 3 (teacher vs
-student per pose), the shifted domain (zero-shot vs fine-tuned), paper Table 4 (latencies), the
+student per pose, with 95 % intervals, then beside the paper's own rows), the shifted domain (zero-shot vs fine-tuned), paper Table 4 (latencies), the
 command-bounds table (paper Table 1 of the labels), the plots, and the configuration.
 """
 
@@ -16,7 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from nser.core.io import read_json
-from nser.report.tables import status_table, table3, table4
+from nser.report.tables import rate_ci, status_table, table3, table3_vs_paper, table4, value_ci
 
 
 def _fmt(x: Any, nd: int = 3) -> str:
@@ -106,6 +106,11 @@ def build_markdown(
     if docs:
         md += ["", "## Closed loop in the twin (paper Table 3 layout)", "", table3(docs, labels)]
         md += ["Flight statuses:", "", status_table(docs, labels)]
+        paper_rows = [
+            (label, "student" if d["controller"] == "student" else "teacher", d)
+            for d, label in zip(docs, labels, strict=True)
+        ]
+        md += ["", "## Beside the paper's Table 3 (simulation)", "", table3_vs_paper(paper_rows)]
     sdocs, slabels = _docs(
         outputs,
         [
@@ -126,7 +131,8 @@ def build_markdown(
         for d, label in zip(sdocs, slabels, strict=True):
             m = d["mean"]
             md.append(
-                f"- {label}: success {100 * m['success_rate']:.0f} %, error {_fmt(m['error_px'], 1)} px."
+                f"- {label}: success {rate_ci(m, 'success')}, converged "
+                f"{rate_ci(m, 'converged')}, error {value_ci(m, 'error_px', 1)} px."
             )
     b = outputs.get("benchmark")
     bench = _read(Path(b["dir"]), "benchmark.json") if b else None

@@ -1,40 +1,118 @@
 """Markdown tables in the layout of the paper's Table 3 (per start pose: flight distance / time,
-final error norm, IoU) with success rates added."""
+final error norm, IoU) with arrival, convergence and termination rates and 95 % intervals
+added; the paper's own Table 3 rows beside ours; Table 4 (latencies)."""
 
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
+
+from nser.report.paper import PAPER_TABLE3_NOTE, PAPER_TABLE3_SIM
 
 
 def _f(x, nd: int = 3) -> str:
     return "–" if x is None else f"{x:.{nd}f}"
 
 
+def percent(rate: float | None) -> str:
+    return "–" if rate is None else f"{100 * rate:.0f} %"
+
+
+def value_ci(m: Mapping, key: str, nd: int = 3) -> str:
+    """``mean [lo, hi]`` of a metric (its 95 % bootstrap interval when there is one)."""
+    ci = m.get(f"{key}_ci95")
+    text = _f(m.get(key), nd)
+    return text if not ci else f"{text} [{ci[0]:.{nd}f}, {ci[1]:.{nd}f}]"
+
+
+def rate_ci(m: Mapping, key: str) -> str:
+    """``rate (k/n) [lo, hi] %`` with its Wilson interval; summaries without it show the rate."""
+    rate = m.get(f"{key}_rate")
+    n = m.get(f"{key}_judged")
+    if rate is None or n is None:
+        return percent(rate)
+    ci = m.get(f"{key}_ci95")
+    text = f"{percent(rate)} ({m[f'{key}_count']}/{n})"
+    return text if not ci else f"{text} [{100 * ci[0]:.0f}, {100 * ci[1]:.0f}]"
+
+
+def _labels(docs: Sequence[Mapping], labels: Sequence[str] | None) -> list[str]:
+    return list(labels or [f"{d.get('label', d['controller'])} ({d['perception']})" for d in docs])
+
+
+def _pose_name(pose: str) -> str:
+    return "**Mean**" if pose == "mean" else pose.replace("_", "-").title()
+
+
 def table3(docs: Sequence[Mapping], labels: Sequence[str] | None = None) -> str:
-    """One row per (pose, controller); ``docs`` are ``metrics.json`` documents."""
-    labels = list(
-        labels or [f"{d.get('label', d['controller'])} ({d['perception']})" for d in docs]
-    )
+    """One row per (pose, controller); ``docs`` are ``metrics.json`` documents. Brackets: 95 %
+    intervals (bootstrap of the mean; Wilson for rates)."""
+    labels = _labels(docs, labels)
     poses = list(docs[0]["poses"].keys())
     lines = [
-        "| Pose | Method | Flight (distance m / time s) ↓ | Norm error (px) ↓ | IoU ↑ | IoU box ↑ | Success | Runs |",
-        "| --- | --- | --- | --- | --- | --- | --- | --- |",
+        "| Pose | Method | Flight (distance m / time s) ↓ | Norm error (px) ↓ | IoU ↑ | IoU box ↑ "
+        "| Success (arrived) | Converged | Ended on a rule | Runs |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     for pose in [*poses, "mean"]:
         for label, d in zip(labels, docs, strict=True):
             m = d["mean"] if pose == "mean" else d["poses"][pose]
-            name = "**Mean**" if pose == "mean" else pose.replace("_", "-").title()
             lines.append(
-                f"| {name} | {label} | {_f(m['distance_m'])} / {_f(m['time_s'])} | {_f(m['error_px'])} "
-                f"| {_f(m['iou'])} | {_f(m['iou_bbox'])} | {100 * m['success_rate']:.0f} % | {m['runs']} |"
+                f"| {_pose_name(pose)} | {label} | {value_ci(m, 'distance_m', 2)} / "
+                f"{value_ci(m, 'time_s', 1)} | {value_ci(m, 'error_px', 1)} | {value_ci(m, 'iou')} "
+                f"| {value_ci(m, 'iou_bbox')} | {rate_ci(m, 'success')} | {rate_ci(m, 'converged')} "
+                f"| {rate_ci(m, 'terminated_by_rule')} | {m['runs']} |"
             )
+    lines.append(
+        "\nBrackets: 95 % intervals — seeded percentile bootstrap of the mean for distance, time, "
+        "error and IoU; Wilson score intervals for the rates. Success = ended on a goal rule and "
+        "converged (final error within the hard rule's threshold, 40 px at 640 px width)."
+    )
     return "\n".join(lines) + "\n"
 
 
+def table3_vs_paper(rows: Sequence[tuple[str, str, Mapping]]) -> str:
+    """The paper's simulation rows of Table 3 beside ours, per pose and mean.
+
+    ``rows``: (label, paper role ``"teacher"`` | ``"student"``, ``metrics.json``); each role's
+    paper row is shown once, before our rows of that role.
+    """
+    roles = list(dict.fromkeys(role for _, role, _ in rows))
+    unknown = [r for r in roles if r not in PAPER_TABLE3_SIM]
+    if unknown:
+        raise ValueError(f"paper roles {unknown}: must be one of {sorted(PAPER_TABLE3_SIM)}")
+    lines = [
+        "| Pose | Method | Flight (distance m / time s) ↓ | Norm error (px) ↓ "
+        "| IoU box ↑ (paper's IoU) | IoU quad ↑ | Success (arrived) | Runs |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    poses = ["mean"]
+    if rows:
+        poses = [*rows[0][2]["poses"].keys(), "mean"]
+    for pose in poses:
+        for role in roles:
+            p = PAPER_TABLE3_SIM[role].get(pose)
+            if p is not None:
+                lines.append(
+                    f"| {_pose_name(pose)} | paper: {role} (sim) | {p['distance_m']:.3f} / "
+                    f"{p['time_s']:.3f} | {p['error_px']:.3f} | {p['iou']:.3f} | – | – | – |"
+                )
+            for label, r, d in rows:
+                if r != role:
+                    continue
+                m = d["mean"] if pose == "mean" else d["poses"].get(pose)
+                if m is None:
+                    continue
+                lines.append(
+                    f"| {_pose_name(pose)} | ours: {label} | {value_ci(m, 'distance_m', 2)} / "
+                    f"{value_ci(m, 'time_s', 1)} | {value_ci(m, 'error_px', 1)} "
+                    f"| {value_ci(m, 'iou_bbox')} | {value_ci(m, 'iou')} | {rate_ci(m, 'success')} "
+                    f"| {m['runs']} |"
+                )
+    return "\n".join(lines) + "\n\n" + PAPER_TABLE3_NOTE + "\n"
+
+
 def status_table(docs: Sequence[Mapping], labels: Sequence[str] | None = None) -> str:
-    labels = list(
-        labels or [f"{d.get('label', d['controller'])} ({d['perception']})" for d in docs]
-    )
+    labels = _labels(docs, labels)
     statuses = sorted({s for d in docs for s in d["mean"]["status_counts"]})
     lines = ["| Method | " + " | ".join(statuses) + " |", "| --- |" + " --- |" * len(statuses)]
     for label, d in zip(labels, docs, strict=True):
