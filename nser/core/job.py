@@ -27,7 +27,29 @@ from nser.core.io import write_json
 
 log = logging.getLogger("nser")
 
-CONF_DIR = str(Path(__file__).resolve().parents[2] / "conf")
+
+def find_conf_dir() -> Path:
+    """The Hydra configs wherever nser is installed: ``nser/conf`` inside the package (a wheel or
+    ``pip install .``: the repository's ``conf/`` is mapped there as package data), else the
+    checkout's ``conf/`` beside the package (editable install, source tree)."""
+    pkg = Path(__file__).resolve().parents[1]
+    candidates = [pkg / "conf", pkg.parent / "conf"]
+    try:  # an editable install maps the package ``nser.conf`` onto the checkout's conf/
+        from importlib.resources import files
+
+        candidates.append(Path(str(files("nser.conf"))))
+    except (ImportError, ModuleNotFoundError, TypeError):
+        pass
+    for cand in candidates:
+        if (cand / "train.yaml").is_file():
+            return cand
+    raise FileNotFoundError(
+        f"nser's configs are missing (looked in {', '.join(map(str, candidates))}); reinstall the "
+        "package (`pip install nser` or `pip install -e .` in a checkout)."
+    )
+
+
+CONF_DIR = str(find_conf_dir())
 
 # ``${nser.suffix:x}`` → "_x" (or "" for an empty x): folder names that depend on a choice
 if not OmegaConf.has_resolver("nser.suffix"):
@@ -53,10 +75,13 @@ if not OmegaConf.has_resolver("nser.ifset"):
 
 def git_commit() -> str | None:
     """The commit of the source tree, for provenance (None outside a git checkout)."""
+    root = Path(__file__).resolve().parents[2]
+    if not (root / ".git").exists():  # an installed wheel: no source tree to ask
+        return None
     try:
         out = subprocess.run(
             ["git", "rev-parse", "HEAD"],
-            cwd=Path(__file__).resolve().parents[2],
+            cwd=root,
             capture_output=True,
             text=True,
             timeout=5,
@@ -106,8 +131,44 @@ def objective_value(result: dict) -> float | None:
         return None
 
 
+class JobFailed(Exception):
+    """A job of a multirun stopped on a user error. Raised (instead of exiting) so that Hydra
+    records the job as failed and the sweeper goes on: the basic sweeper runs the other jobs,
+    Optuna marks the trial FAIL (``max_failure_rate`` applies). Hydra prints only the message
+    (a compact exception, no traceback)."""
+
+
+def _compact_job_failed() -> type[Exception]:
+    from hydra.errors import CompactHydraException
+
+    class _JobFailed(JobFailed, CompactHydraException):
+        pass
+
+    return _JobFailed
+
+
+_USER_ERRORS: list[str] = []  # user errors of the multirun jobs run in this process
+_OTHER_ERRORS: list[str] = []  # and any other failures (bugs, interrupted libraries)
+
+
+def in_multirun() -> bool:
+    """True inside a job of a Hydra multirun (``-m``, a sweeper)."""
+    try:
+        from hydra.core.hydra_config import HydraConfig
+        from hydra.types import RunMode
+
+        return HydraConfig.get().mode == RunMode.MULTIRUN
+    except (ImportError, ValueError):
+        return False
+
+
 def execute(name: str, cfg: DictConfig, run: Callable[[DictConfig, Path], dict]) -> Any:
     """Run a job body, write ``summary.json``, turn user errors into one clear paragraph.
+
+    A user error (:class:`NserError`) ends a single run with exit status 2; inside a multirun it
+    is recorded in the job's ``summary.json`` and raised as :class:`JobFailed`, so Hydra marks
+    this job failed and runs the others. Any other exception is recorded the same way and
+    propagates (its traceback is a bug to report).
 
     Returns the job's ``objective`` as a float: Hydra hands the task function's return value to
     its sweeper (``hparams_search=...`` optimises it)."""
@@ -115,12 +176,34 @@ def execute(name: str, cfg: DictConfig, run: Callable[[DictConfig, Path], dict])
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     try:
+        from nser.core.schema import validate_config
+
+        validate_config(cfg)  # types, ranges and finiteness of every key, before any work starts
         result = run(cfg, out) or {}
+    except KeyboardInterrupt:  # Ctrl-C: one line (workers ignore SIGINT; the pool stops them)
+        write_json(out / "summary.json", {"job": name, "status": "interrupted"})
+        print(
+            f"\nnser.{name}: interrupted; finished parts are kept, the same command resumes.\n",
+            file=sys.stderr,
+        )
+        sys.exit(130)
     except NserError as exc:
         msg = " ".join(str(exc).split())
-        print(f"\nnser.{name}: error: {msg}\n", file=sys.stderr)
         write_json(out / "summary.json", {"job": name, "status": "error", "error": msg})
+        if in_multirun():
+            log.error("nser.%s: error: %s", name, msg)  # console and the job's log file
+            _USER_ERRORS.append(msg)
+            raise _compact_job_failed()(f"nser.{name}: error: {msg} (job folder {out})") from None
+        print(f"\nnser.{name}: error: {msg}\n", file=sys.stderr)
         sys.exit(2)
+    except Exception as exc:
+        write_json(
+            out / "summary.json",
+            {"job": name, "status": "error", "error": f"{type(exc).__name__}: {exc}"},
+        )
+        if in_multirun():
+            _OTHER_ERRORS.append(f"{type(exc).__name__}: {exc}")
+        raise
     if int(result.get("global_rank", 0) or 0) != 0:
         return objective_value(result)  # a distributed worker: rank 0 writes the summary
     summary = {
@@ -169,23 +252,166 @@ def _precheck_run_dir(argv: list[str]) -> None:
                 sys.exit(2)
 
 
+def command_name(name: str) -> str:
+    """The console command of a job (``pyproject.toml`` [project.scripts])."""
+    return f"nser-{name}"
+
+
+def _first_paragraph(doc: str | None) -> str:
+    return " ".join((doc or "").strip().split("\n\n")[0].split())
+
+
+def _describe(path: Path) -> str:
+    """The first comment line of a config file (after a ``# @package`` line): its one-line help."""
+    try:
+        for line in path.read_text().splitlines():
+            text = line.strip()
+            if text.startswith("#") and "@package" not in text:
+                return text.lstrip("# ").strip()
+            if text and not text.startswith("#"):
+                break
+    except OSError:
+        pass
+    return ""
+
+
+def job_help(name: str, config_name: str, overrides: list[str], doc: str | None = None) -> str:
+    """``--help`` of a job: what it does, how to call it, its config groups (the chosen option
+    starred), the experiments, and its configuration composed with ``overrides``. Works where
+    the job needs a choice it has not got yet (``experiment: ???``)."""
+    from hydra import compose, initialize_config_dir
+    from hydra.core.global_hydra import GlobalHydra
+
+    cmd = command_name(name)
+    lines = [f"{cmd}: {_first_paragraph(doc)}", ""]
+    lines += [
+        f"Usage: {cmd} [OVERRIDES]     (the same: python -m nser.{name} [OVERRIDES])",
+        "  key=value sets a value, group=option picks a config of a group, +key=value adds a key;",
+        "  -m key=a,b runs one job per value (a multirun); --cfg job prints the composed config;",
+        f'  --hydra-help lists Hydra\'s own flags; tab completion: eval "$({cmd} -sc install=bash)"',
+        "  (docs/cli.md).",
+        "",
+    ]
+    GlobalHydra.instance().clear()
+    with initialize_config_dir(CONF_DIR, version_base="1.3", job_name=name):
+        loader = GlobalHydra.instance().config_loader()
+        experiments = sorted(loader.get_group_options("experiment"))
+        attempts = [list(overrides)]
+        if experiments:  # for the groups of a job that needs an experiment it has not got yet
+            attempts += [
+                [*overrides, f"experiment={experiments[0]}"],
+                [f"experiment={experiments[0]}"],
+            ]
+        attempts.append([])
+        missing: str | None = None
+        cfg = None
+        for args in attempts:
+            try:
+                cfg = compose(config_name, overrides=args, return_hydra_config=True)
+                break
+            except Exception as exc:  # noqa: BLE001 - said in the help, then composed without
+                missing = missing or " ".join(str(exc).split())
+        choices = dict(cfg.hydra.runtime.choices) if cfg is not None else {}
+        groups = sorted(g for g in choices if not g.startswith("hydra/") and "preset@" not in g)
+        groups = [g.split("@")[0] for g in groups]
+        if groups:
+            lines.append("== Config groups (group=option; * the current choice) ==")
+        for group in groups:
+            opts = sorted(loader.get_group_options(group))
+            chosen = "" if missing and group == "experiment" else str(choices.get(group))
+            shown = [f"{o}*" if o == chosen else o for o in opts]
+            lines.append(f"  {group}: {', '.join(shown)}")
+        if "experiment" in groups:
+            lines += ["", "== Experiments (experiment=NAME) =="]
+            for opt in sorted(loader.get_group_options("experiment")):
+                lines.append(f"  {opt}: {_describe(Path(CONF_DIR) / 'experiment' / f'{opt}.yaml')}")
+        lines.append("")
+        if missing is not None and "'experiment'" in missing:
+            lines += ["== Configuration: choose experiment=NAME (above) to see it ==", ""]
+        elif missing is not None:
+            lines += [f"== Configuration: not composed ({missing}) ==", ""]
+        else:
+            from omegaconf import OmegaConf, open_dict
+
+            with open_dict(cfg):
+                del cfg["hydra"]
+            lines += ["== Configuration (with the overrides given) ==", OmegaConf.to_yaml(cfg)]
+    GlobalHydra.instance().clear()
+    return "\n".join(lines)
+
+
 def cli(name: str, run: Callable[[DictConfig, Path], dict], config_name: str | None = None) -> Any:
-    """Entry point of ``python -m nser.<name>``: Hydra over ``conf/<config_name>.yaml``."""
+    """Entry point of ``nser-<name>`` / ``python -m nser.<name>``: Hydra over the job's config.
+
+    ``--help`` prints :func:`job_help` (and exits 0); the Hydra job is named after the job (its
+    log is ``<name>.log``); a multirun whose jobs failed on user errors exits with status 2."""
     import hydra
 
-    _precheck_run_dir(sys.argv[1:])
+    argv = sys.argv[1:]
+    if any(a in ("-h", "--help") for a in argv):
+        rest = [a for a in argv if a not in ("-h", "--help") and not a.startswith("-")]
+        doc = sys.modules[run.__module__].__doc__
+        print(job_help(name, config_name or name, rest, doc))
+        return None
+    _precheck_run_dir(argv)
     # SIGTERM (a scheduler's kill, `timeout`) unwinds like Ctrl-C, so temporary files are removed
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(128 + signal.SIGTERM))
 
-    @hydra.main(config_path=CONF_DIR, config_name=config_name or name, version_base="1.3")
     def _main(cfg: DictConfig) -> Any:
         return execute(name, cfg, run)
 
-    return _main()
+    # Hydra names the job (hydra.job.name, the log file) after the task function's module
+    _main.__module__ = f"nser.{name}"
+    main = hydra.main(config_path=CONF_DIR, config_name=config_name or name, version_base="1.3")(
+        _main
+    )
+    _USER_ERRORS.clear()
+    _OTHER_ERRORS.clear()
+    try:
+        main()
+    except SystemExit as exc:
+        failed = len(_USER_ERRORS) + len(_OTHER_ERRORS)
+        if exc.code == 1 and failed:  # Hydra's exit after a multirun with failed jobs
+            print(
+                f"\nnser.{name}: {failed} job(s) of the multirun failed ({len(_USER_ERRORS)} on a "
+                "user error; each job folder's summary.json says why); the other jobs ran.\n",
+                file=sys.stderr,
+            )
+            sys.exit(1 if _OTHER_ERRORS else 2)
+        raise
+    return None
+
+
+def _die_with_parent() -> None:
+    """A worker ends when its parent dies (``kill -9`` included) instead of running on as an
+    orphan: ``PR_SET_PDEATHSIG`` on Linux, and a thread watching the parent's pid elsewhere."""
+    import threading
+
+    parent = os.getppid()
+    if sys.platform.startswith("linux"):
+        try:
+            import ctypes
+
+            ctypes.CDLL(None, use_errno=True).prctl(1, int(signal.SIGTERM))  # PR_SET_PDEATHSIG = 1
+        except (OSError, AttributeError):
+            pass
+    if os.getppid() != parent:  # the parent died before the signal was armed
+        os._exit(1)
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(1.0)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="nser-parent-watch", daemon=True).start()
 
 
 def init_worker(threads: int) -> None:
-    """Worker-process initialiser: share the cores (torch/OpenMP threads) instead of oversubscribing."""
+    """Worker-process initialiser: share the cores (torch/OpenMP threads) instead of oversubscribing;
+    leave Ctrl-C to the parent (it stops the pool: one message, no traceback per worker); end
+    with the parent."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    _die_with_parent()
     os.environ["OMP_NUM_THREADS"] = str(threads)
     try:
         import torch

@@ -6,6 +6,12 @@ returns the next observation. Observations are a dict: ``rgb`` (when rendered), 
 ground-truth part map, 0/1/2) and ``pose`` (x, y, z, yaw). The reward is the negative distance
 to the goal pose (ground truth of the twin); episodes end by truncation at ``max_steps`` (the
 paper's termination rules live in the flight runner, which works with any backend).
+
+Registered with gymnasium as ``nser/Twin-v0`` when this module is imported:
+``import nser.sim.env; gymnasium.make("nser/Twin-v0", render_size=(160, 90))`` (or, without the
+import, ``gymnasium.make("nser.sim.env:nser/Twin-v0")``). Left out, ``sim``/``camera``/``drone``
+are the package's default configs (``conf/sim/twin.yaml``, ``camera/anafi.yaml``,
+``drone/anafi.yaml``).
 """
 
 from __future__ import annotations
@@ -23,6 +29,17 @@ from nser.sim.poses import POSE_NAMES, Pose2D, jitter, start_pose
 from nser.sim.twin import Frame, Twin
 
 CONTROL_DT = 0.15  # s: each command lasts 0.15 s in the paper's loop
+ENV_ID = "nser/Twin-v0"
+
+
+def default_config(group: str, name: str) -> dict[str, Any]:
+    """A config file of the package (``conf/<group>/<name>.yaml``), resolved, as a dict."""
+    from omegaconf import OmegaConf
+
+    from nser.core.job import CONF_DIR
+
+    path = f"{CONF_DIR}/{group}/{name}.yaml"
+    return OmegaConf.to_container(OmegaConf.load(path), resolve=True)  # type: ignore[return-value]
 
 
 class TwinEnv(gym.Env):
@@ -32,13 +49,27 @@ class TwinEnv(gym.Env):
 
     def __init__(
         self,
-        sim: Mapping[str, Any],
-        camera: Mapping[str, Any],
-        drone: Mapping[str, Any],
+        sim: Mapping[str, Any] | None = None,
+        camera: Mapping[str, Any] | None = None,
+        drone: Mapping[str, Any] | None = None,
         render_rgb: bool = True,
         control_dt: float = CONTROL_DT,
         max_steps: int = 500,
+        render_mode: str | None = None,
+        render_size: tuple[int, int] | None = None,
     ) -> None:
+        """``render_size=(width, height)`` replaces the camera's image size (the field of view
+        stays); ``render_mode="rgb_array"``: :meth:`render` returns the last colour frame."""
+        if render_mode not in (None, *self.metadata["render_modes"]):
+            raise ValueError(
+                f"render_mode={render_mode!r}; choose one of {self.metadata['render_modes']}"
+            )
+        self.render_mode = render_mode
+        sim = sim if sim is not None else default_config("sim", "twin")
+        camera = dict(camera if camera is not None else default_config("camera", "anafi"))
+        drone = drone if drone is not None else default_config("drone", "anafi")
+        if render_size is not None:
+            camera["width"], camera["height"] = (int(v) for v in render_size)
         self.sim_cfg = sim
         self.twin = Twin(sim, camera)
         self.params = DroneParams(**dict(drone))
@@ -118,4 +149,15 @@ class TwinEnv(gym.Env):
         return None if self.frame is None else self.frame.rgb
 
     def close(self) -> None:
-        self.twin.close()
+        if self.twin is not None:  # twice is fine (gymnasium's checker closes again)
+            self.twin.close()
+            self.twin = None
+
+
+def register_env() -> None:
+    """``gymnasium.make("nser/Twin-v0", **kwargs)`` builds :class:`TwinEnv` (idempotent)."""
+    if ENV_ID not in gym.registry:
+        gym.register(id=ENV_ID, entry_point="nser.sim.env:TwinEnv")
+
+
+register_env()
