@@ -96,6 +96,12 @@ class ScriptedLink:
         self.land_after: float | None = None  # the drone lands by itself at this time
         self.frames_sent = 0
         self.fmt = "I420"
+        self.gimbal_ok = True
+        self.piloting_ok = True  # False: drone.piloting refuses (the link is down)
+        self.drone_limits = {
+            "max_tilt_deg": {"current": 20.0, "min": 1.0, "max": 40.0},
+            "max_rotation_speed_dps": {"current": 200.0, "min": 3.0, "max": 200.0},
+        }
         clock.listeners.append(self.tick)
 
     # DroneLink
@@ -107,6 +113,14 @@ class ScriptedLink:
         self.on_frame = on_frame
         self.next_frame_t = self.clock.t
 
+    def limits(self) -> dict:
+        return {k: dict(v) for k, v in self.drone_limits.items()}
+
+    def set_limit(self, key: str, value: float, timeout: float) -> bool:
+        self.calls.append(("set_limit", key, value))
+        self.drone_limits[key]["current"] = float(value)
+        return True
+
     def takeoff(self, timeout: float) -> bool:
         self.calls.append(("takeoff",))
         self.clock.sleep(1.0)
@@ -116,10 +130,11 @@ class ScriptedLink:
 
     def set_gimbal(self, pitch_deg: float, timeout: float) -> bool:
         self.calls.append(("gimbal", pitch_deg))
-        return True
+        return self.gimbal_ok
 
-    def piloting(self, roll, pitch, yaw, gaz, duration) -> None:
+    def piloting(self, roll, pitch, yaw, gaz, duration) -> bool:
         self.calls.append(("piloting", roll, pitch, yaw, gaz, duration))
+        return self.piloting_ok
 
     def hover(self) -> None:
         self.calls.append(("hover",))

@@ -12,12 +12,13 @@ Layers (only the first one imports Olympe, lazily, so nser and twin jobs never n
   safety supervisor (:mod:`nser.flight.safety`) and optionally records the flight as a run
   folder in the shared format (:mod:`nser.data.runs`), ready for ``python -m nser.label``.
 
-Olympe pins an old protobuf that breaks wandb (DESIGN §5), so it lives in its own environment
-(``pip install -e ".[drone]"``; README "Real drone and Parrot Sphinx (Olympe)").
+Olympe pins protobuf 3.19.4 (onnx, tensorboard and wandb need newer), so it lives in its own
+environment (:data:`DRONE_ENV_COMMAND`; docs/real_drone.md).
 """
 
 from __future__ import annotations
 
+import inspect
 import logging
 import math
 import os
@@ -27,6 +28,7 @@ import tempfile
 import threading
 import time
 from collections.abc import Callable, Mapping
+from concurrent.futures import TimeoutError as FutureTimeoutError
 from dataclasses import dataclass
 from datetime import datetime
 from pathlib import Path
@@ -36,9 +38,9 @@ import cv2
 import numpy as np
 
 from nser.core.errors import ConfigError, NserError
-from nser.flight.safety import Safety, SafetyConfig, SafetyStop, clamp_pcmd
+from nser.flight.safety import ENDED, Safety, SafetyConfig, SafetyStop, Watchdog, clamp_pcmd
 from nser.geometry.camera import Intrinsics
-from nser.perception.base import Observation
+from nser.perception.base import Observation, Perception
 
 log = logging.getLogger(__name__)
 
@@ -47,13 +49,16 @@ SPHINX_ADDRESS = "10.202.0.1"  # the first Parrot Sphinx drone
 SKYCTRL_ADDRESS = "192.168.53.1"  # a SkyController 3 on USB (the pilot flies, we record)
 YUV_TO_BGR = {"I420": cv2.COLOR_YUV2BGR_I420, "NV12": cv2.COLOR_YUV2BGR_NV12}
 
+DRONE_ENV_COMMAND = (
+    'python -m venv .venv-drone && .venv-drone/bin/pip install -e ".[drone]" '
+    "&& .venv-drone/bin/pip install --force-reinstall --no-deps opencv-python-headless"
+)
 DRONE_ENV_HINT = (
     "backend=olympe needs Parrot Olympe (the `parrot-olympe` package), which is not installed in "
-    "this environment. Olympe pins an old protobuf that breaks wandb, so it goes into a separate "
-    'environment: `python -m venv .venv-drone && . .venv-drone/bin/activate && pip install -e ".[drone]" '
-    "&& pip install --force-reinstall --no-deps opencv-python-headless`, then run "
-    "`python -m nser.fly backend=olympe ...` from that environment (twin jobs, training and "
-    "wandb stay in the main one; README: 'Real drone and Parrot Sphinx (Olympe)')."
+    "this environment. Olympe pins protobuf 3.19.4, which onnx, tensorboard and wandb cannot use, "
+    f"so it goes into a separate environment: `{DRONE_ENV_COMMAND}`, then run "
+    "`.venv-drone/bin/python -m nser.fly backend=olympe ...` (twin jobs, training, ONNX and "
+    "wandb stay in the main environment; docs/real_drone.md)."
 )
 
 
@@ -93,7 +98,7 @@ def pcmd_to_piloting(
     """``drone.piloting(roll, pitch, yaw, gaz, ...)`` arguments of a PCMD [roll, pitch, yaw].
 
     Our PCMD already follows the ARSDK convention (roll + = right, pitch + = forward, yaw + =
-    clockwise seen from above; DESIGN §3, :mod:`nser.ibvs.commands`), so the mapping is the
+    clockwise seen from above; :mod:`nser.ibvs.commands`), so the mapping is the
     identity, clamped to ``bounds``; gaz is always 0 (altitude held).
     """
     r, p, y = (int(v) for v in clamp_pcmd(pcmd, bounds))
@@ -104,19 +109,29 @@ def pcmd_to_piloting(
 
 
 class DroneLink(Protocol):
-    """What the backend needs from a drone (Olympe, or a scripted double in tests)."""
+    """What the backend needs from a drone (Olympe, or a scripted double in tests).
+
+    ``piloting`` and ``hover`` return False when the command could not be sent (Olympe's
+    ``drone.piloting`` does when its piloting interface is down); None counts as sent.
+    """
 
     def connect(self) -> None: ...
 
     def start_video(self, on_frame: Callable[[np.ndarray, str], None]) -> None: ...
 
+    def limits(self) -> dict[str, dict[str, float]]: ...
+
+    def set_limit(self, key: str, value: float, timeout: float) -> bool: ...
+
     def takeoff(self, timeout: float) -> bool: ...
 
     def set_gimbal(self, pitch_deg: float, timeout: float) -> bool: ...
 
-    def piloting(self, roll: int, pitch: int, yaw: int, gaz: int, duration: float) -> None: ...
+    def piloting(
+        self, roll: int, pitch: int, yaw: int, gaz: int, duration: float
+    ) -> bool | None: ...
 
-    def hover(self) -> None: ...
+    def hover(self) -> bool | None: ...
 
     def land(self, timeout: float) -> bool: ...
 
@@ -129,12 +144,63 @@ def _enum_name(v: Any) -> str:
     return str(getattr(v, "name", v))
 
 
-class OlympeLink:
-    """``olympe.Drone`` behind the :class:`DroneLink` methods (the only code that needs Olympe)."""
+# Olympe 8.x raises any shorter connection timeout to this (retries share it); 7.x waits 6 s a try
+OLYMPE8_CONNECT_FLOOR_S = 45.0
+GIMBAL_TOLERANCE_DEG = 1.0  # the gimbal counts as there within this of its target pitch
+LIMIT_TOLERANCE = 0.05  # a MaxTilt / MaxRotationSpeed setting counts as applied within this
+# the PCMD scale settings: our key → (command module, command, state module, state message)
+LIMIT_MESSAGES = {
+    "max_tilt_deg": ("PilotingSettings", "MaxTilt", "PilotingSettingsState", "MaxTiltChanged"),
+    "max_rotation_speed_dps": (
+        "SpeedSettings",
+        "MaxRotationSpeed",
+        "SpeedSettingsState",
+        "MaxRotationSpeedChanged",
+    ),
+}
+# telemetry: Olympe state message → {its argument: our column}
+TELEMETRY_MESSAGES = {
+    "ardrone3.PilotingState.SpeedChanged": {
+        "speedX": "speed_x",
+        "speedY": "speed_y",
+        "speedZ": "speed_z",
+    },
+    "ardrone3.PilotingState.AttitudeChanged": {"roll": "roll", "pitch": "pitch", "yaw": "yaw_ned"},
+    "ardrone3.PilotingState.AltitudeChanged": {"altitude": "altitude"},
+    "common.CommonState.BatteryStateChanged": {"percent": "battery"},
+}
 
-    def __init__(self, address: str, retries: int = 3) -> None:
+
+def _message(path: str):
+    """The Olympe message class at ``feature.Class.Message`` (``olympe.messages...``)."""
+    import importlib
+
+    mod, _, name = path.rpartition(".")
+    return getattr(importlib.import_module(f"olympe.messages.{mod}"), name)
+
+
+class OlympeLink:
+    """``olympe.Drone`` behind the :class:`DroneLink` methods (the only code that needs Olympe).
+
+    Works on Olympe 7.7.x and 8.x (``pyproject.toml`` pins ``>=7.7,<9``): the video API differs
+    (8.x ``streaming.play(raw_cb=..., flush_raw_cb=...)``; 7.x ``set_callbacks`` then ``play``),
+    detected from ``play``'s signature rather than from a version string.
+    """
+
+    def __init__(
+        self,
+        address: str,
+        retries: int = 3,
+        connect_timeout_s: float = OLYMPE8_CONNECT_FLOOR_S,
+        video_timeout_s: float = 10.0,
+    ) -> None:
         olympe = require_olympe()
         self.olympe, self.address, self.retries = olympe, str(address), int(retries)
+        self.connect_timeout_s, self.video_timeout_s = (
+            float(connect_timeout_s),
+            float(video_timeout_s),
+        )
+        self.version = str(getattr(olympe, "__version__", "unknown"))
         try:
             olympe.log.update_config({"loggers": {"olympe": {"level": "WARNING"}}})
         except Exception:  # noqa: BLE001 - logging config differs across Olympe versions
@@ -146,13 +212,46 @@ class OlympeLink:
         self._streaming = False
         self._warned_format = False
 
+    @property
+    def olympe8(self) -> bool:
+        return self.version.split(".")[0].isdigit() and int(self.version.split(".")[0]) >= 8
+
     def connect(self) -> None:
-        if not self.drone.connect(retry=self.retries):
-            raise NserError(
-                f"could not connect to the drone at backend.address={self.address} "
-                f"(after {self.retries} tries): join the drone's Wi-Fi ({REAL_ADDRESS}) or start "
-                f"Parrot Sphinx ({SPHINX_ADDRESS}), then retry."
-            )
+        """Connect within ``connect_timeout_s``, or raise saying so.
+
+        Olympe's own wait runs in a thread: 8.x never waits less than 45 s (its retries share
+        that budget), so a shorter ``backend.connect_timeout_s`` gives up on its own clock and
+        cancels Olympe's attempt (a disconnect while connecting ends it).
+        """
+        want = self.connect_timeout_s
+        olympe_timeout = max(want, OLYMPE8_CONNECT_FLOOR_S) if self.olympe8 else want / self.retries
+        out: dict[str, Any] = {}
+
+        def attempt() -> None:
+            try:
+                out["ok"] = bool(self.drone.connect(timeout=olympe_timeout, retry=self.retries))
+            except Exception as exc:  # noqa: BLE001 - reported below
+                out["exc"] = exc
+
+        t0 = time.monotonic()
+        th = threading.Thread(target=attempt, name="nser-olympe-connect", daemon=True)
+        th.start()
+        th.join(want)
+        waited = time.monotonic() - t0
+        if out.get("ok"):
+            return
+        if th.is_alive():
+            try:
+                self.drone.disconnect()
+            except Exception:  # noqa: BLE001 - the error below is what matters
+                log.debug("cancelling the connection attempt failed", exc_info=True)
+        why = f" ({type(out['exc']).__name__}: {out['exc']})" if "exc" in out else ""
+        raise NserError(
+            f"no drone answered at backend.address={self.address} within {waited:.1f} s "
+            f"(backend.connect_timeout_s={want:g}, {self.retries} tries sharing it; Olympe "
+            f"{self.version}){why}: join the drone's Wi-Fi ({REAL_ADDRESS}) or start Parrot Sphinx "
+            f"({SPHINX_ADDRESS}), then retry."
+        )
 
     def _raw_cb(self, yuv_frame) -> None:
         fmt = self._formats.get(yuv_frame.format())
@@ -165,18 +264,58 @@ class OlympeLink:
         if arr is not None and self._on_frame is not None:
             self._on_frame(np.array(arr, copy=True), fmt)  # the buffer is Olympe's: copy it
 
+    @staticmethod
+    def _flush_cb(*_: Any) -> bool:
+        return True  # nothing queued on our side: the frames are copied in the callback
+
     def start_video(self, on_frame: Callable[[np.ndarray, str], None]) -> None:
         self._on_frame = on_frame
-        streaming = getattr(self.drone, "streaming", None)
-        if streaming is not None:  # Olympe ≥ 7.2
-            streaming.set_callbacks(raw_cb=self._raw_cb, flush_raw_cb=lambda *_: True)
-            ok = streaming.start()
-        else:  # older Olympe
-            self.drone.set_streaming_callbacks(raw_cb=self._raw_cb)
-            ok = self.drone.start_video_streaming()
+        streaming = self.drone.streaming
+        if streaming is None:  # Olympe drops its Pdraw when the link drops
+            raise NserError(
+                f"the drone at {self.address} has no video interface (the link dropped after "
+                "connecting?); check the Wi-Fi and retry."
+            )
+        cbs = {"raw_cb": self._raw_cb, "flush_raw_cb": self._flush_cb}
+        timeout = self.video_timeout_s
+        try:
+            if "raw_cb" in inspect.signature(streaming.play).parameters:  # Olympe 8.x
+                ok = streaming.play(timeout=timeout, **cbs)
+            else:  # Olympe 7.x: callbacks first (`start` is an alias of `play`)
+                streaming.set_callbacks(**cbs)
+                ok = streaming.play(timeout=timeout)
+        except (TimeoutError, FutureTimeoutError):
+            raise NserError(
+                f"the video stream of the drone at {self.address} did not open within "
+                f"{timeout:g} s (backend.video_timeout_s): is another program (FreeFlight, a "
+                "second nser) streaming from it? Close it and retry."
+            ) from None
         if ok is False:
             raise NserError(f"the drone at {self.address} refused to start its video stream.")
         self._streaming = True
+
+    def limits(self) -> dict[str, dict[str, float]]:
+        """The PCMD scale settings the drone reports: ``{key: {current, min, max}}``."""
+        out: dict[str, dict[str, float]] = {}
+        for key, (_, _, state_mod, state) in LIMIT_MESSAGES.items():
+            try:
+                st = self.drone.get_state(_message(f"ardrone3.{state_mod}.{state}"))
+            except Exception:  # noqa: BLE001 - not received (yet)
+                continue
+            out[key] = {k: float(st[k]) for k in ("current", "min", "max")}
+        return out
+
+    def set_limit(self, key: str, value: float, timeout: float) -> bool:
+        """Set MaxTilt / MaxRotationSpeed and wait until the drone reports the new value."""
+        cmd_mod, cmd, state_mod, state = LIMIT_MESSAGES[key]
+        v = float(value)
+        ev = self.drone(
+            _message(f"ardrone3.{cmd_mod}.{cmd}")(current=v, _no_expect=True)
+            >> _message(f"ardrone3.{state_mod}.{state}")(
+                current=v, _float_tol=(1e-7, LIMIT_TOLERANCE), _timeout=timeout
+            )
+        ).wait()
+        return bool(ev.success())
 
     def takeoff(self, timeout: float) -> bool:
         from olympe.messages.ardrone3.Piloting import TakeOff
@@ -189,8 +328,14 @@ class OlympeLink:
         return bool(ev.success())
 
     def set_gimbal(self, pitch_deg: float, timeout: float) -> bool:
+        """Tilt the camera and wait for the gimbal's reported attitude to reach the target.
+
+        ``set_target(...).success()`` alone only means "sent": the angle is confirmed by the
+        gimbal attitude (absolute pitch within ``GIMBAL_TOLERANCE_DEG``).
+        """
         from olympe.messages import gimbal
 
+        target = -abs(float(pitch_deg))  # Olympe: negative pitch looks down
         ev = self.drone(
             gimbal.set_target(
                 gimbal_id=0,
@@ -198,20 +343,29 @@ class OlympeLink:
                 yaw_frame_of_reference="none",
                 yaw=0.0,
                 pitch_frame_of_reference="absolute",
-                pitch=-abs(float(pitch_deg)),  # Olympe: negative pitch looks down
+                pitch=target,
                 roll_frame_of_reference="none",
                 roll=0.0,
+                _timeout=timeout,
+            )
+            >> gimbal.attitude(
+                gimbal_id=0,
+                pitch_absolute=target,
+                _policy="wait",
+                _float_tol=(1e-7, GIMBAL_TOLERANCE_DEG),
                 _timeout=timeout,
             )
         ).wait()
         return bool(ev.success())
 
-    def piloting(self, roll: int, pitch: int, yaw: int, gaz: int, duration: float) -> None:
-        # non-blocking: Olympe re-sends the PCMD every 25 ms and hovers once `duration` is over
-        self.drone.piloting(int(roll), int(pitch), int(yaw), int(gaz), float(duration))
+    def piloting(self, roll: int, pitch: int, yaw: int, gaz: int, duration: float) -> bool:
+        # non-blocking: Olympe re-sends the PCMD every 25 ms and hovers once `duration` is over;
+        # False when its piloting interface could not be started (link down)
+        ok = self.drone.piloting(int(roll), int(pitch), int(yaw), int(gaz), float(duration))
+        return ok is not False
 
-    def hover(self) -> None:
-        self.drone.piloting(0, 0, 0, 0, 0.0)
+    def hover(self) -> bool:
+        return self.drone.piloting(0, 0, 0, 0, 0.0) is not False
 
     def land(self, timeout: float) -> bool:
         from olympe.messages.ardrone3.Piloting import Landing
@@ -221,40 +375,43 @@ class OlympeLink:
         return bool(ev.success())
 
     def telemetry(self) -> dict[str, Any]:
-        from olympe.messages.ardrone3.PilotingState import (
-            AltitudeChanged,
-            AttitudeChanged,
-            FlyingStateChanged,
-            SpeedChanged,
-        )
-        from olympe.messages.common.CommonState import BatteryStateChanged
-
         out: dict[str, Any] = {}
-        for msg, fields in (
-            (SpeedChanged, {"speedX": "speed_x", "speedY": "speed_y", "speedZ": "speed_z"}),
-            (AttitudeChanged, {"roll": "roll", "pitch": "pitch", "yaw": "yaw_ned"}),
-            (AltitudeChanged, {"altitude": "altitude"}),
-            (BatteryStateChanged, {"percent": "battery"}),
-        ):
+        for path, fields in TELEMETRY_MESSAGES.items():
             try:
-                st = self.drone.get_state(msg)
+                st = self.drone.get_state(_message(path))
             except Exception:  # noqa: BLE001 - not received yet
                 continue
             out.update({ours: float(st[theirs]) for theirs, ours in fields.items()})
         try:
-            out["flying_state"] = _enum_name(self.drone.get_state(FlyingStateChanged)["state"])
+            fs = _message("ardrone3.PilotingState.FlyingStateChanged")
+            out["flying_state"] = _enum_name(self.drone.get_state(fs)["state"])
         except Exception:  # noqa: BLE001 - not received yet
             pass
         return out
 
+    def _stop_video(self) -> None:
+        streaming = self.drone.streaming
+        if streaming is None:  # the link dropped: Olympe already let go of its Pdraw
+            log.info("video stream already gone (the link dropped)")
+            return
+        streaming.stop()
+
     def close(self) -> None:
-        try:
-            if self._streaming:
-                streaming = getattr(self.drone, "streaming", None)
-                (streaming.stop if streaming is not None else self.drone.stop_video_streaming)()
-            self.drone.stop_piloting()
-        finally:
-            self.drone.disconnect()
+        """Stop the video, the piloting interface and the connection; each step is tried even
+        when an earlier one fails (after a link drop, ``drone.streaming`` is None)."""
+        steps: list[tuple[str, Callable[[], Any]]] = []
+        if self._streaming:
+            steps.append(("stop the video stream", self._stop_video))
+        steps += [
+            ("stop the piloting interface", self.drone.stop_piloting),
+            ("disconnect", self.drone.disconnect),
+        ]
+        for what, step in steps:
+            try:
+                step()
+            except Exception as exc:  # noqa: BLE001 - the next step must still run
+                log.warning("could not %s (%s: %s); going on", what, type(exc).__name__, exc)
+        self._streaming = False
 
 
 # ---- frames, odometry, recording -------------------------------------------------------------
@@ -376,6 +533,12 @@ class OlympeConfig:
     record_only: bool = False
     confirm: bool = True
     connect_retries: int = 3
+    connect_timeout_s: float = OLYMPE8_CONNECT_FLOOR_S
+    video_timeout_s: float = 10.0
+    max_tilt_deg: float | None = None  # None: keep the drone's setting (read and recorded)
+    max_rotation_speed_dps: float | None = None
+    settings_timeout_s: float = 5.0
+    visibility_every_s: float = 0.25  # the lost-target watch of a controller without perception
     land_timeout_s: float = 15.0
     gimbal_timeout_s: float = 5.0
     gimbal_settle_s: float = 2.0
@@ -409,12 +572,25 @@ class OlympeConfig:
                 f"backend.address={address!r} must be the drone's IP address ({REAL_ADDRESS} for a real Anafi, {SPHINX_ADDRESS} for Parrot Sphinx)."
             )
         record_only = bool(b.get("record_only", False))
+
+        def opt(key: str) -> float | None:
+            v = b.get(key)
+            return None if v is None else num(key, v, 1e-9)
+
         return cls(
             address=address,
             dry_run=bool(b.get("dry_run", False)) or record_only,
             record_only=record_only,
             confirm=bool(b.get("confirm", True)),
             connect_retries=int(num("connect_retries", b.get("connect_retries", 3), 1)),
+            connect_timeout_s=num(
+                "connect_timeout_s", b.get("connect_timeout_s", OLYMPE8_CONNECT_FLOOR_S), 0.1
+            ),
+            video_timeout_s=num("video_timeout_s", b.get("video_timeout_s", 10.0), 0.1),
+            max_tilt_deg=opt("max_tilt_deg"),
+            max_rotation_speed_dps=opt("max_rotation_speed_dps"),
+            settings_timeout_s=num("settings_timeout_s", b.get("settings_timeout_s", 5.0), 0.1),
+            visibility_every_s=num("visibility_every_s", b.get("visibility_every_s", 0.25)),
             land_timeout_s=num("land_timeout_s", b.get("land_timeout_s", 15.0)),
             gimbal_timeout_s=num("gimbal_timeout_s", b.get("gimbal_timeout_s", 5.0)),
             gimbal_settle_s=num("gimbal_settle_s", b.get("gimbal_settle_s", 2.0)),
@@ -451,6 +627,7 @@ class OlympeBackend:
         sleep: Callable[[float], None] | None = None,
         ask: Callable[[str], str] | None = None,
         info: Mapping[str, Any] | None = None,
+        visibility: Perception | None = None,
     ) -> None:
         self.link, self.intr, self.cfg, self.safety_cfg = link, intr, cfg, safety
         self.altitude = float(altitude)
@@ -476,7 +653,19 @@ class OlympeBackend:
         self.frames = 0
         self.overruns = 0
         self.sent_count = 0
+        self.piloting_failures = 0  # piloting commands Olympe refused (drone.piloting → False)
+        self._failed_in_a_row = 0
+        self.limits: dict[str, dict[str, float]] = {}
         self.last_recording: Path | None = None
+        # the lost-target watch of a controller without its own perception (the student): the
+        # target's visibility is checked every ``visibility_every_s`` on the streamed frame
+        self.visibility = visibility
+        self._vis_t: float | None = None
+        self._vis_found = True
+        self.visibility_checks = 0
+        # one landing at a time: the loop's thread and the watchdog's may both try
+        self._lock = threading.RLock()
+        self.watchdog: Watchdog | None = None
 
     # ---- construction from the job config ----------------------------------------------------
     @classmethod
@@ -488,9 +677,10 @@ class OlympeBackend:
             b.get("safety") or {}, dry_run=oc.dry_run, watch_target=not oc.record_only
         )
         if link is None:
-            link = OlympeLink(oc.address, oc.connect_retries)  # raises the install hint
+            require_olympe()  # the install hint comes before any other complaint
         ctrl = str(cfg.get("controller", {}).get("name", "teacher"))
-        if ctrl == "teacher" and str(cfg.get("perception", {}).get("name")) == "oracle":
+        perception = dict(cfg.get("perception") or {"name": "oracle"})
+        if ctrl == "teacher" and str(perception.get("name")) == "oracle":
             raise ConfigError(
                 "perception=oracle reads the twin's ground truth, which a real drone does not have; "
                 "with backend=olympe use perception=learned (perception.yolo_weights=... "
@@ -505,11 +695,33 @@ class OlympeBackend:
         intr = Intrinsics.from_hfov(
             int(cam["width"]), int(cam["height"]), float(cam.get("hfov_deg", 69.0))
         )
+        if ctrl != "teacher" and not oc.record_only and oc.visibility_every_s > 0:
+            if str(perception.get("name")) == "oracle":
+                raise ConfigError(
+                    f"controller={ctrl} has no perception of its own, so off the twin the "
+                    "lost-target rule needs a target-visibility check on the live frames: pass "
+                    "perception=learned perception.yolo_weights=... perception.splitter_checkpoint=... "
+                    f"(run every backend.visibility_every_s={oc.visibility_every_s:g} s), or set "
+                    "backend.visibility_every_s=0 to fly without the lost-target rule."
+                )
+            if "visibility" not in kw:
+                from nser.flight.controllers import build_perception
+
+                kw["visibility"] = build_perception(perception, intr)
+        elif ctrl != "teacher" and not oc.record_only:
+            log.warning(
+                "backend.visibility_every_s=0: controller=%s flies without the lost-target rule",
+                ctrl,
+            )
         info = {
             "controller": ctrl,
-            "perception": str(cfg.get("perception", {}).get("name")),
+            "perception": str(perception.get("name")),
         }
         altitude = float(cfg.get("drone", {}).get("altitude", 1.1))
+        if link is None:  # Olympe is needed from here on (the install hint if it is missing)
+            link = OlympeLink(
+                oc.address, oc.connect_retries, oc.connect_timeout_s, oc.video_timeout_s
+            )
         return cls(link, intr, oc, sc, altitude=altitude, info=info, **kw)
 
     # ---- timing ------------------------------------------------------------------------------
@@ -530,6 +742,8 @@ class OlympeBackend:
     def _poll(self) -> float:
         """Feed the supervisor the stream heartbeat and the clock; raise if it ended the flight."""
         t = self.now()
+        if self.watchdog is not None:
+            self.watchdog.beat()
         if self.slot.last_t is not None:
             self.safety.frame(self.slot.last_t)
         self.safety.tick(t)
@@ -549,11 +763,16 @@ class OlympeBackend:
         self.odo = Odometry()
         self._sent[:] = 0
         self.frames = self.overruns = self.sent_count = 0
+        self.piloting_failures = self._failed_in_a_row = self.visibility_checks = 0
+        self._vis_t, self._vis_found = None, True
+        if self.visibility is not None:
+            self.visibility.reset()
         self.flight_open = True
         try:
             if not self.connected:
                 self.connected = True  # from the first try on, close() must disconnect
                 self.link.connect()
+                self._apply_limits()
                 self.link.start_video(self._on_frame)
             self._first_frame()
             if self.cfg.confirm and not self.cfg.dry_run:
@@ -569,7 +788,14 @@ class OlympeBackend:
                     self.safety.check()
                 self.safety.airborne(t)
             if not self.link.set_gimbal(self.gimbal_deg, self.cfg.gimbal_timeout_s):
-                log.warning("gimbal target −%.0f° not confirmed; flying on", self.gimbal_deg)
+                # the goal features assume this tilt: servoing on another view flies wrong
+                self.safety.trigger(
+                    "gimbal",
+                    self.now(),
+                    f"the gimbal did not report −{self.gimbal_deg:g}° within "
+                    f"backend.gimbal_timeout_s={self.cfg.gimbal_timeout_s:g} s",
+                )
+                self.safety.check()
             self._pause(self.cfg.gimbal_settle_s)
             self.t0 = self._poll()
             self.tel = self._telemetry(self.t0)
@@ -581,6 +807,10 @@ class OlympeBackend:
                     self.cfg.jpeg_quality,
                 )
             self._last_obs = None
+            self.watchdog = Watchdog(
+                self.safety_cfg.watchdog_s, self.safety_cfg.watchdog_first_s, self._watchdog_fired
+            )
+            self.watchdog.start()
             log.info(
                 "tracking from %s (%s)",
                 self.pose,
@@ -595,6 +825,56 @@ class OlympeBackend:
                 self.safety.error(f"{type(exc).__name__}: {exc}", self.now())
             self.land()
             raise
+
+    def _apply_limits(self) -> None:
+        """Read the PCMD scale (MaxTilt, MaxRotationSpeed), set the configured ones, record them.
+
+        100 % roll/pitch is the drone's max tilt and 100 % yaw its max rotation speed, so a
+        PCMD means what the twin assumes only with the same settings (docs/real_drone.md).
+        """
+        self.limits = {k: dict(v) for k, v in self.link.limits().items()}
+        for key in ("max_tilt_deg", "max_rotation_speed_dps"):
+            want = getattr(self.cfg, key)
+            have = self.limits.get(key)
+            if want is None:
+                if have is None:
+                    log.warning("the drone did not report its %s setting", key)
+                continue
+            if have is not None and not have["min"] <= want <= have["max"]:
+                raise ConfigError(
+                    f"backend.{key}={want:g} is outside the range the drone accepts "
+                    f"[{have['min']:g}, {have['max']:g}]; choose a value inside it (or null to keep "
+                    f"the drone's {have['current']:g})."
+                )
+            if not self.link.set_limit(key, want, self.cfg.settings_timeout_s):
+                raise NserError(
+                    f"the drone did not confirm backend.{key}={want:g} within "
+                    f"backend.settings_timeout_s={self.cfg.settings_timeout_s:g} s."
+                )
+            self.limits = {k: dict(v) for k, v in self.link.limits().items()}
+            got = self.limits.get(key, {}).get("current", want)
+            if abs(got - want) > LIMIT_TOLERANCE:
+                raise NserError(
+                    f"backend.{key}={want:g} was not applied: the drone reports {got:g}."
+                )
+        log.info("PCMD scale: %s", {k: v.get("current") for k, v in self.limits.items()})
+
+    def _watchdog_fired(self, waited: float) -> None:
+        """From the watchdog's thread: the loop is stuck in a call; land without it."""
+        with self._lock:
+            if not self.flight_open or self.safety.state in ENDED:
+                return
+            log.error(
+                "watchdog: no progress for %.1f s (a perception or control call hung): landing",
+                waited,
+            )
+            self.safety.trigger(
+                "watchdog",
+                self.now(),
+                f"the flight loop made no progress for {waited:.1f} s (a perception or control "
+                f"call took longer than backend.safety.watchdog_s={self.safety_cfg.watchdog_s:g} s)",
+            )
+            self._land_now()
 
     def _first_frame(self) -> None:
         t_end = self.now() + self.cfg.first_frame_timeout_s
@@ -656,22 +936,55 @@ class OlympeBackend:
 
     def send(self, pcmd: np.ndarray, duration: float) -> None:
         """Pilot with the clamped command (zeros while the target is lost; never in a dry run)."""
-        cmd = self.safety.command(pcmd)
-        if cmd is None:
-            self._sent[:] = 0
-            return
-        roll, pitch, yaw, gaz = pcmd_to_piloting(cmd, self.safety_cfg.bounds)
-        self.link.piloting(roll, pitch, yaw, gaz, float(duration))
-        self._sent[:] = (roll, pitch, yaw)
-        self.sent_count += 1
+        if self.watchdog is not None:
+            self.watchdog.beat()
+        with self._lock:  # never a PCMD after (or during) a landing of the watchdog's
+            cmd = self.safety.command(pcmd)
+            if cmd is None:
+                self._sent[:] = 0
+                return
+            roll, pitch, yaw, gaz = pcmd_to_piloting(cmd, self.safety_cfg.bounds)
+            ok = self.link.piloting(roll, pitch, yaw, gaz, float(duration))
+            if ok is False:  # Olympe could not (re)start its piloting interface: link down?
+                self._sent[:] = 0
+                self.piloting_failures += 1
+                self._failed_in_a_row += 1
+                n = self._failed_in_a_row
+                log.warning("piloting command refused by Olympe (%d in a row)", n)
+                if n >= self.safety_cfg.max_piloting_failures:
+                    self.safety.trigger(
+                        "piloting_failed",
+                        self.now(),
+                        f"{n} piloting commands in a row refused (drone.piloting returned False: "
+                        "the link or the piloting interface is down)",
+                    )
+                    self.safety.check()
+                return
+            self._failed_in_a_row = 0
+            self._sent[:] = (roll, pitch, yaw)
+            self.sent_count += 1
 
     def report(self, obs: Observation, decision: Any, row: Mapping[str, Any], found: bool) -> None:
         """Called by the loop for every processed frame: target watch and recording."""
         t = self.now()
+        found = bool(found) and self._visible(obs, t)
         if self.recorder is not None and obs.rgb is not None:
-            self.recorder.add(obs.rgb, self._record_row(obs, row))
-        self.safety.target(bool(found), t)
+            self.recorder.add(obs.rgb, {**self._record_row(obs, row), "target_visible": found})
+        if self.watchdog is not None:
+            self.watchdog.settle()
+        self.safety.target(found, t)
         self.safety.check()
+
+    def _visible(self, obs: Observation, t: float) -> bool:
+        """The visibility watch (controllers without perception): the perception's answer,
+        refreshed every ``visibility_every_s`` (held between checks)."""
+        if self.visibility is None or obs.rgb is None:
+            return True
+        if self._vis_t is None or t - self._vis_t >= self.cfg.visibility_every_s:
+            self._vis_found = bool(self.visibility(obs).found)
+            self._vis_t = t
+            self.visibility_checks += 1
+        return self._vis_found
 
     def _record_row(self, obs: Observation, row: Mapping[str, Any]) -> dict[str, Any]:
         keep = ("t", "x", "y", "z", "yaw", "distance", "cmd_roll", "cmd_pitch", "cmd_yaw", "valid")
@@ -699,32 +1012,60 @@ class OlympeBackend:
         self._poll()
 
     def land(self, status: str | None = None) -> None:
-        """End the flight: hover, land (unless a dry run), finish the recording. Idempotent."""
-        if not self.flight_open:
-            return
-        t = self.now()
-        self.safety.finish(status or "aborted", t)
-        if self.safety.must_land:
-            ok = False
-            for attempt in (1, 2):  # a second Ctrl-C while landing must not stop the landing
-                try:
-                    self.link.hover()
-                    log.warning("landing (%s)", self.safety.reason)
-                    ok = bool(self.link.land(self.cfg.land_timeout_s))
+        """End the flight: hover, land (unless a dry run), finish the recording. Idempotent.
+
+        The landing cannot be skipped: a failing hover does not stop the Landing command, and a
+        second Ctrl-C or SIGTERM during the landing is held until the landing is done, then
+        raised again.
+        """
+        if self.watchdog is not None:
+            self.watchdog.stop()
+        with self._lock:
+            if not self.flight_open:
+                return
+            self.safety.finish(status or "aborted", self.now())
+            pending = self._land_now()
+            self.flight_open = False
+            if self.recorder is not None:
+                self.last_recording = self.recorder.finish(self._meta())
+                self.recorder = None
+        if pending is not None:
+            raise pending
+
+    def _land_now(self) -> BaseException | None:
+        """Hover, then Landing (tried up to 3 times), if anything is flying; returns the
+        interruption (Ctrl-C, SIGTERM's SystemExit) that arrived meanwhile, if any."""
+        if not self.safety.must_land:
+            self.safety.landed(True, self.now())
+            return None
+        pending: BaseException | None = None
+        try:
+            if self.link.hover() is False:
+                log.warning("hover command refused; landing anyway")
+        except (KeyboardInterrupt, SystemExit) as exc:
+            pending = exc
+            log.warning("interrupted while hovering: landing anyway")
+        except Exception:  # noqa: BLE001 - a failed hover must not skip the landing
+            log.exception("hover command failed; landing anyway")
+        log.warning("landing (%s)", self.safety.reason)
+        ok = False
+        for attempt in (1, 2, 3):
+            try:
+                ok = bool(self.link.land(self.cfg.land_timeout_s))
+                if ok:
                     break
-                except KeyboardInterrupt:
-                    log.warning("Ctrl-C while landing: landing anyway (try %d)", attempt)
-                except Exception:  # noqa: BLE001 - retry once, then report ABORTED
-                    log.exception("landing command failed (try %d)", attempt)
-            self.safety.landed(ok, self.now())
-            if not ok:
-                log.error("landing NOT confirmed: check the drone now (take over by hand)")
-        else:
-            self.safety.landed(True, t)
-        self.flight_open = False
-        if self.recorder is not None:
-            self.last_recording = self.recorder.finish(self._meta())
-            self.recorder = None
+                log.error(
+                    "landing not confirmed within %g s (try %d)", self.cfg.land_timeout_s, attempt
+                )
+            except (KeyboardInterrupt, SystemExit) as exc:
+                pending = pending or exc
+                log.warning("interrupted while landing: landing anyway (try %d)", attempt)
+            except Exception:  # noqa: BLE001 - try again, then report ABORTED
+                log.exception("landing command failed (try %d)", attempt)
+        self.safety.landed(ok, self.now())
+        if not ok:
+            log.error("landing NOT confirmed: check the drone now (take over by hand)")
+        return pending
 
     def _meta(self) -> dict[str, Any]:
         s = self.safety.summary()
@@ -744,7 +1085,16 @@ class OlympeBackend:
             "dry_run": self.cfg.dry_run,
             "record_only": self.cfg.record_only,
             "commands_sent": self.sent_count,
+            "piloting_failures": self.piloting_failures,
             "frame_overruns": self.overruns,
+            # the PCMD scale: 100 % roll/pitch = max tilt, 100 % yaw = max rotation speed
+            "drone_limits": self.limits,
+            "max_tilt_deg": self.limits.get("max_tilt_deg", {}).get("current"),
+            "max_rotation_speed_dps": self.limits.get("max_rotation_speed_dps", {}).get("current"),
+            "olympe_version": getattr(self.link, "version", None),
+            "visibility_checks": self.visibility_checks,
+            "visibility_every_s": self.cfg.visibility_every_s if self.visibility else None,
+            "watchdog_s": self.safety_cfg.watchdog_s,
             "recorded_at": datetime.now().isoformat(timespec="seconds"),
             **self.info,
         }

@@ -9,7 +9,10 @@ Triggers (the first one wins and becomes the flight's status): ``error`` (any ex
 ``interrupted`` (Ctrl-C / SIGTERM), ``timeout`` (tracking longer than ``max_flight_s``),
 ``lost`` (target not seen for ``lost_timeout_s``), ``stall`` (no new video frame for
 ``stall_timeout_s``), ``takeoff_timeout``, ``drone_landed`` (the drone landed by itself or its
-pilot landed it), ``emergency`` and the loop's own ending (``hard``, ``soft``, ``student``, …).
+pilot landed it), ``emergency``, ``piloting_failed`` (Olympe refused several piloting commands in
+a row: the link is down), ``gimbal`` (the camera tilt was not confirmed), ``watchdog`` (a
+perception or control call hung: :class:`Watchdog` lands from its own thread) and the loop's own
+ending (``hard``, ``soft``, ``student``, …).
 
 Commands pass :meth:`Safety.command`: clamped to ``bounds``, zero while the target is lost, and
 nothing at all unless the drone is tracking and this is not a dry run (a dry run never pilots).
@@ -18,7 +21,9 @@ nothing at all unless the drone is tracking and this is not a dry run (a dry run
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+import threading
+import time
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from enum import Enum
 from typing import Any
@@ -53,6 +58,9 @@ SAFETY_STATUSES = (
     "takeoff_timeout",
     "drone_landed",
     "emergency",
+    "piloting_failed",
+    "gimbal",
+    "watchdog",
 )
 
 
@@ -71,11 +79,21 @@ class SafetyConfig:
     stall_timeout_s: float = 1.0
     takeoff_timeout_s: float = 20.0
     bounds: tuple[int, int, int] = (30, 30, 40)  # |roll|, |pitch|, |yaw| % (paper Table 1, real)
+    watchdog_s: float = 2.0  # land when the loop makes no progress this long (a hung call)
+    watchdog_first_s: float = 30.0  # the same for the first processed frame (model warm-up)
+    max_piloting_failures: int = 3  # land after this many refused piloting commands in a row
     dry_run: bool = False
     watch_target: bool = True  # False when a pilot flies by hand (record-only): no ``lost`` end
 
     def __post_init__(self) -> None:
-        for key in ("max_flight_s", "lost_timeout_s", "stall_timeout_s", "takeoff_timeout_s"):
+        for key in (
+            "max_flight_s",
+            "lost_timeout_s",
+            "stall_timeout_s",
+            "takeoff_timeout_s",
+            "watchdog_s",
+            "watchdog_first_s",
+        ):
             v = getattr(self, key)
             if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
                 raise ConfigError(f"backend.safety.{key}={v!r} must be a finite number > 0 (s).")
@@ -88,13 +106,27 @@ class SafetyConfig:
                 f"backend.safety.bounds={list(self.bounds)!r} must be 3 integers (roll, pitch, yaw) in [0, {PCMD_LIMIT}] (%)."
             )
         object.__setattr__(self, "bounds", tuple(int(x) for x in b))
+        n = self.max_piloting_failures
+        if not (isinstance(n, int | np.integer) and not isinstance(n, bool) and n >= 1):
+            raise ConfigError(
+                f"backend.safety.max_piloting_failures={n!r} must be an integer >= 1."
+            )
 
     @classmethod
     def from_cfg(
         cls, c: Mapping[str, Any], dry_run: bool = False, watch_target: bool = True
     ) -> SafetyConfig:
         """From ``backend.safety``; unknown keys are an error naming them."""
-        known = {"max_flight_s", "lost_timeout_s", "stall_timeout_s", "takeoff_timeout_s", "bounds"}
+        known = {
+            "max_flight_s",
+            "lost_timeout_s",
+            "stall_timeout_s",
+            "takeoff_timeout_s",
+            "bounds",
+            "watchdog_s",
+            "watchdog_first_s",
+            "max_piloting_failures",
+        }
         extra = sorted(set(c) - known)
         if extra:
             raise ConfigError(
@@ -266,3 +298,56 @@ def clamp_pcmd(pcmd: Any, bounds: tuple[int, int, int] = (100, 100, 100)) -> np.
         return np.zeros(3, dtype=np.int64)
     b = np.asarray(bounds, dtype=float)
     return np.clip(np.rint(x), -b, b).astype(np.int64)
+
+
+class Watchdog:
+    """Calls ``on_fire(waited)`` from its own thread when :meth:`beat` was not called for
+    ``bound_s`` (``first_s`` until the first :meth:`settle`): a hung perception or controller
+    call blocks the loop's thread, so only another thread can still land the drone.
+
+    Wall-clock time on purpose (``clock``): a hang is real time, whatever clock the flight uses.
+    """
+
+    def __init__(
+        self,
+        bound_s: float,
+        first_s: float,
+        on_fire: Callable[[float], None],
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
+        self.bound_s, self.first_s, self.on_fire, self.clock = bound_s, first_s, on_fire, clock
+        self._last = clock()
+        self._settled = False
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self.fired: float | None = None
+
+    def beat(self) -> None:
+        self._last = self.clock()
+
+    def settle(self) -> None:
+        """The first frame went through: from now on the short bound applies."""
+        self._settled = True
+        self.beat()
+
+    def start(self) -> None:
+        self.beat()
+        self._thread = threading.Thread(target=self._run, name="nser-watchdog", daemon=True)
+        self._thread.start()
+
+    def stop(self) -> None:
+        self._stop.set()
+        th = self._thread
+        if th is not None and th is not threading.current_thread():
+            th.join(timeout=1.0)
+
+    def _run(self) -> None:
+        period = max(0.005, min(self.bound_s, self.first_s) / 10)
+        while not self._stop.wait(period):
+            waited = self.clock() - self._last
+            if waited >= (self.bound_s if self._settled else self.first_s):
+                self.fired = waited
+                try:
+                    self.on_fire(waited)
+                finally:
+                    self._stop.set()
