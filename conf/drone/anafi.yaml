@@ -8,3 +8,8 @@ altitude: 1.1
 wind_std: 0.0
 wind_tau: 2.0
 noise_std: 0.0
+gain: 1.0          # roll/pitch PCMD → velocity response, times max_speed (the controllers keep their own scale)
+yaw_gain: 1.0      # yaw PCMD → yaw-rate response, times max_yaw_rate_deg
+# Per-run domain randomisation of the response (the twin draws each run's values from its seed):
+# {key: [lo, hi]} for tau_velocity, tau_yaw, gain, yaw_gain, wind_std, wind_tau. flight=random sets some.
+randomize: {}

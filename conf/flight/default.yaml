@@ -2,6 +2,14 @@
 gimbal_deg: 45
 frame_period_s: 0.06666666666666667   # 30 fps stream processed every other frame
 command_duration_s: 0.15               # each command lasts 0.15 s
+wall_timeout_s: 900                    # a twin flight ends (status error) after this wall-clock time: a last resort
+# Command latency in the twin's simulated time (the previous command acts meanwhile; docs/dynamics.md):
+#   none | measured (the controller's wall-clock time each frame; not reproducible to the byte)
+#   | fixed (ms, or ms_range: [lo, hi] drawn once per run from the run's seed)
+latency:
+  mode: none
+  ms: 0
+  ms_range: null
 termination:
   timeout_s: 75
   window: 5              # last 5 processed frames

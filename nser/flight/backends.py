@@ -4,6 +4,8 @@
 A backend takes off and tilts the gimbal (:meth:`start`), yields processed frames
 (:meth:`observe`), holds a PCMD command for a duration (:meth:`send`), lets time pass until the
 next processed frame (:meth:`advance`) and lands (:meth:`land`, told the flight's status).
+A simulated-time backend's ``send`` also takes ``delay`` (s): the command acts that much later,
+the previous one acting meanwhile (the twin's command latency, :mod:`nser.flight.latency`).
 A backend may also have ``report(obs, decision, row, found)``, which the loop calls for every
 processed frame (the real backend's safety supervisor watches the target and records there).
 """
@@ -11,6 +13,7 @@ processed frame (the real backend's safety supervisor watches the target and rec
 from __future__ import annotations
 
 import math
+from collections import deque
 from collections.abc import Mapping
 from typing import Any, Protocol
 
@@ -18,7 +21,7 @@ import numpy as np
 
 from nser.geometry.camera import Intrinsics
 from nser.perception.base import Observation
-from nser.sim.drone import DroneParams, DroneState, KinematicDrone
+from nser.sim.drone import DroneState, KinematicDrone, draw_dynamics, params_from_config
 from nser.sim.poses import Pose2D, jitter, start_pose
 from nser.sim.twin import Frame, Twin
 
@@ -42,8 +45,16 @@ class Backend(Protocol):
     def close(self) -> None: ...
 
 
+EPS = 1e-9  # s: shorter spans of simulated time are not integrated
+
+
 class TwinBackend:
-    """The drone in the digital twin: a kinematic Anafi under PCMD commands, on simulated time."""
+    """The drone in the digital twin: a kinematic Anafi under PCMD commands, on simulated time.
+
+    Each run draws its drone from ``drone.randomize`` (:func:`nser.sim.drone.draw_dynamics`;
+    what was drawn is in :attr:`dynamics`). A command sent with a delay waits in a queue, in
+    order, while the command before it acts (or the drone hovers once that one expired).
+    """
 
     clock = "sim"
 
@@ -57,10 +68,13 @@ class TwinBackend:
         self.sim_cfg = sim
         self.twin = twin or Twin(sim, camera)
         self.intr = self.twin.intr
-        self.params = DroneParams(**dict(drone))
+        self.params = params_from_config(drone)
         self.drone: KinematicDrone | None = None
+        self.dynamics: dict[str, Any] = {}
         self._cmd = np.zeros(3, dtype=np.int64)
         self._cmd_left = 0.0
+        # commands on their way: [time left before it acts (s), pcmd, duration (s)], in order
+        self._pending: deque[list] = deque()
         self.start_pose: Pose2D | None = None
         self.frame: Frame | None = None
         self.landed = False
@@ -79,11 +93,11 @@ class TwinBackend:
             )
         self.start_pose = p
         self.twin.set_gimbal(gimbal_deg)
-        self.drone = KinematicDrone(
-            self.params, DroneState(p.x, p.y, self.params.altitude, p.yaw), seed=seed
-        )
+        params, self.dynamics = draw_dynamics(self.params, seed)
+        self.drone = KinematicDrone(params, DroneState(p.x, p.y, params.altitude, p.yaw), seed=seed)
         self._cmd[:] = 0
         self._cmd_left = 0.0
+        self._pending.clear()
         self.landed = False
 
     def observe(self, rgb: bool) -> Observation:
@@ -91,22 +105,38 @@ class TwinBackend:
         self.frame = self.twin.render(s.x, s.y, s.z, s.yaw, rgb=rgb)
         return Observation(t=s.t, rgb=self.frame.rgb, part=self.frame.part, pose=self.state())
 
-    def send(self, pcmd: np.ndarray, duration: float) -> None:
-        self._cmd = np.clip(np.asarray(pcmd, dtype=np.int64), -100, 100)
-        self._cmd_left = float(duration)
+    def send(self, pcmd: np.ndarray, duration: float, delay: float = 0.0) -> None:
+        """Hold ``pcmd`` for ``duration`` s from ``delay`` s of simulated time on (never before
+        a command sent earlier: the link keeps the order)."""
+        cmd = np.clip(np.asarray(pcmd, dtype=np.int64), -100, 100)
+        wait = max(float(delay), self._pending[-1][0] if self._pending else 0.0)
+        if wait > EPS:
+            self._pending.append([wait, cmd, float(duration)])
+        else:
+            self._cmd, self._cmd_left = cmd, float(duration)
 
     def advance(self, dt: float) -> None:
-        """Let ``dt`` seconds pass; a command expires after its duration (then the drone hovers)."""
-        held = min(dt, self._cmd_left)
-        if held > 1e-9:
-            self.drone.step(self._cmd, held)
-        if dt - held > 1e-9:
-            self.drone.step(np.zeros(3), dt - held)
-        self._cmd_left = max(0.0, self._cmd_left - dt)
+        """Let ``dt`` seconds pass; a command expires after its duration (then the drone hovers);
+        a pending command takes over when its delay has passed."""
+        left = float(dt)
+        while left > EPS:
+            span = min(left, self._pending[0][0]) if self._pending else left
+            held = min(span, self._cmd_left)
+            if held > EPS:
+                self.drone.step(self._cmd, held)
+            if span - held > EPS:
+                self.drone.step(np.zeros(3), span - held)
+            self._cmd_left = max(0.0, self._cmd_left - span)
+            left -= span
+            for item in self._pending:
+                item[0] -= span
+            while self._pending and self._pending[0][0] <= EPS:
+                _, self._cmd, self._cmd_left = self._pending.popleft()
 
     def land(self, status: str | None = None) -> None:
         self._cmd[:] = 0
         self._cmd_left = 0.0
+        self._pending.clear()
         self.landed = True
 
     def state(self) -> dict[str, float]:

@@ -6,6 +6,10 @@ and each command lasts ``command_duration_s`` = 0.15 s (it expires into a hover 
 arrives). A lost target gives a zero command (hover) while the timers keep running. A ``monitor``
 perception (the oracle in the twin) measures the image error of any controller for the metrics.
 
+Latency (:mod:`nser.flight.latency`): the wall-clock time the controller takes for each frame is
+logged (``ctrl_ms``); on a simulated-time backend ``flight.latency`` makes the frame's command act
+``delay_ms`` later in simulated time (the measured time or a configured, per-run drawn delay).
+
 Every way out lands: a termination rule, an exception (status ``error``), Ctrl-C/SIGTERM (status
 ``interrupted``, then re-raised) or the real backend's safety supervisor (:class:`SafetyStop`,
 its status). On the wall clock, ``advance`` sleeps until the next processed frame is due.
@@ -14,6 +18,7 @@ its status). On the wall clock, ``advance`` sleeps until the next processed fram
 from __future__ import annotations
 
 import logging
+import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -22,11 +27,14 @@ from typing import Any
 import numpy as np
 
 from nser.core.errors import ConfigError
+from nser.flight.latency import LatencyConfig
 from nser.flight.safety import SafetyStop
 from nser.flight.termination import Termination, TerminationConfig
 from nser.perception.base import Observation, Perception
 
 log = logging.getLogger(__name__)
+
+WALL_TIMEOUT_S = 900.0  # default wall-clock ceiling of one twin flight (flight.wall_timeout_s)
 
 
 @dataclass
@@ -35,6 +43,8 @@ class FlightResult:
     rows: list[dict[str, Any]] = field(default_factory=list)
     start: dict[str, float] = field(default_factory=dict)
     error: str | None = None
+    # the run's drone response and command latency (drawn per run where randomised)
+    dynamics: dict[str, Any] = field(default_factory=dict)
 
 
 def _kp_cols(prefix: str, kp: np.ndarray | None) -> dict[str, float]:
@@ -69,9 +79,19 @@ def fly(
     ``disturbance`` (data collection in the twin, :mod:`nser.flight.disturbance`) maps the
     controller's command to the one sent; rows keep the controller's as ``cmd_*`` and add the
     sent one as ``sent_*``; termination judges the controller's own commands.
+    Rows also log the controller's wall-clock time (``ctrl_ms``) and the delay its command got
+    in simulated time (``delay_ms``; NaN on a wall-clock backend, where the delay is real).
     """
     if not (isinstance(record_every, int) and record_every >= 1):
         raise ConfigError(f"record_every={record_every!r} must be an integer >= 1.")
+    latency = LatencyConfig.from_config(flight.get("latency"))
+    sim_clock = getattr(backend, "clock", "sim") == "sim"
+    if not sim_clock and latency.mode == "fixed":
+        raise ConfigError(
+            "flight.latency.mode=fixed delays commands in the twin's simulated time; a real "
+            "drone has its own latency: use flight.latency.mode=none or measured with this backend."
+        )
+    run_ms = latency.run_ms(seed)
     term = Termination(
         TerminationConfig(**dict(flight["termination"])),
         controller.termination_rule,
@@ -90,15 +110,32 @@ def fly(
         writer = VideoWriter(video, backend.intr, fps=1.0 / period)
     rows: list[dict[str, Any]] = []
     status, err = None, None
+    # last resort against a flight that never ends (its values are checked at job start):
+    # a twin flight stops after flight.wall_timeout_s of wall-clock time, as an error
+    from time import monotonic
+
+    wall_limit = float(flight.get("wall_timeout_s", WALL_TIMEOUT_S))
+    wall_end = monotonic() + wall_limit if getattr(backend, "clock", "sim") == "sim" else None
     report = getattr(backend, "report", None)  # a real backend's safety watch and recorder
     s0 = backend.state()
+    dynamics = {
+        **getattr(backend, "dynamics", {}),
+        "latency_mode": latency.mode,
+        "latency_ms": run_ms,
+    }
     try:
         while status is None:
             recorded = len(rows) % record_every == 0
             obs = backend.observe(rgb=need_rgb or (record_rgb and recorded))
+            t0 = time.perf_counter()
             d = controller(obs)
+            ctrl_s = time.perf_counter() - t0
             sent = d.pcmd if disturbance is None else disturbance(d.pcmd)
-            backend.send(sent, duration)
+            delay = latency.delay_s(run_ms, ctrl_s) if sim_clock else np.nan
+            if sim_clock and delay > 0:
+                backend.send(sent, duration, delay=delay)
+            else:
+                backend.send(sent, duration)
             mon = monitor(obs) if monitor is not None else None
             kp_m = mon.keypoints if mon is not None else d.keypoints
             err_m = None if kp_m is None else float(np.linalg.norm((goal - kp_m).reshape(-1)))
@@ -134,6 +171,8 @@ def fly(
                 "ctrl_error_px": np.nan if d.error_norm is None else float(d.error_norm),
                 "cond": np.nan if d.cond is None else float(d.cond),
                 "error_px": np.nan if err_m is None else err_m,
+                "ctrl_ms": 1000.0 * ctrl_s,
+                "delay_ms": 1000.0 * delay,
                 **_kp_cols("kp_", kp_m),
                 **_kp_cols("goal_", goal),
             }
@@ -151,6 +190,10 @@ def fly(
                 on_frame(obs, d, row)
             if report is not None:
                 report(obs, d, row, bool(found))
+            if status is None and wall_end is not None and monotonic() > wall_end:
+                status = "error"
+                err = f"the flight ran past its wall-clock ceiling flight.wall_timeout_s={wall_limit:g}"
+                log.error("%s (pose %s, seed %s)", err, pose, seed)
             if status is None:
                 backend.advance(period)
     except SafetyStop as exc:  # the backend's safety supervisor ended the flight
@@ -166,4 +209,4 @@ def fly(
         backend.land(status)
         if writer is not None:
             writer.close()
-    return FlightResult(status, rows, {"x": s0["x"], "y": s0["y"], "yaw": s0["yaw"]}, err)
+    return FlightResult(status, rows, {"x": s0["x"], "y": s0["y"], "yaw": s0["yaw"]}, err, dynamics)

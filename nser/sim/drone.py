@@ -4,12 +4,19 @@ Roll/pitch percentages set a body-frame velocity target (100 % ↔ ``max_speed``
 first-order lag; yaw percentage sets a yaw rate (100 % ↔ ``max_yaw_rate_deg``, + = clockwise seen
 from above); altitude is held. Integration runs at a fixed step on simulated time. Optional wind
 gusts (an Ornstein–Uhlenbeck world-frame velocity) and process noise.
+
+``gain``/``yaw_gain`` scale the PCMD → velocity response (a real drone's response is not the
+authors' scale constants exactly; the controllers keep their own model of the scale), and
+``randomize`` lists per-run ranges for domain randomisation of the response: :func:`draw_dynamics`
+draws them from the run's seed, so the controller meets a different drone every run.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from collections.abc import Mapping
+from dataclasses import dataclass, field, fields, replace
+from typing import Any
 
 import numpy as np
 
@@ -27,14 +34,89 @@ class DroneParams:
     wind_std: float = 0.0  # m/s, stationary std of the gust velocity
     wind_tau: float = 2.0  # s, gust correlation time
     noise_std: float = 0.0  # m/s per sqrt(s), process noise on velocity
+    gain: float = 1.0  # roll/pitch PCMD → velocity target, times max_speed
+    yaw_gain: float = 1.0  # yaw PCMD → yaw-rate target, times max_yaw_rate_deg
+    # per-run ranges {key: [lo, hi]} of RANDOMIZABLE keys, drawn uniformly by draw_dynamics
+    randomize: Mapping[str, Any] | None = None
 
     def __post_init__(self) -> None:
-        for key in ("max_speed", "max_yaw_rate_deg", "dt", "altitude"):
-            if not getattr(self, key) > 0:
-                raise ConfigError(f"drone.{key}={getattr(self, key)!r} must be > 0.")
-        for key in ("tau_velocity", "tau_yaw", "wind_std", "wind_tau", "noise_std"):
-            if getattr(self, key) < 0:
-                raise ConfigError(f"drone.{key}={getattr(self, key)!r} must be >= 0.")
+        for key in POSITIVE:
+            check_value(f"drone.{key}", getattr(self, key), strict=True)
+        for key in NON_NEGATIVE:
+            check_value(f"drone.{key}", getattr(self, key), strict=False)
+        self.randomize = parse_ranges(self.randomize)
+
+
+POSITIVE = ("max_speed", "max_yaw_rate_deg", "dt", "altitude", "gain", "yaw_gain", "wind_tau")
+NON_NEGATIVE = ("tau_velocity", "tau_yaw", "wind_std", "noise_std")
+# what domain randomisation may vary: the response's lag and gain, and the wind gusts
+RANDOMIZABLE = ("tau_velocity", "tau_yaw", "gain", "yaw_gain", "wind_std", "wind_tau")
+DYNAMICS_STREAM = (
+    0xD1  # the seed stream of the per-run draws (the run's jitter stream is left as is)
+)
+
+
+def check_value(key: str, value: Any, strict: bool) -> float:
+    """``value`` as a finite float, > 0 (``strict``) or >= 0; else a ConfigError naming ``key``."""
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        v = math.nan
+    if not math.isfinite(v) or (v <= 0 if strict else v < 0):
+        raise ConfigError(f"{key}={value!r} must be a finite number {'>' if strict else '>='} 0.")
+    return v
+
+
+def check_range(key: str, value: Any, strict: bool = False) -> tuple[float, float]:
+    """``[lo, hi]`` with finite lo <= hi, both > 0 (``strict``) or >= 0; else a ConfigError."""
+    if isinstance(value, str | bytes) or not hasattr(value, "__len__") or len(value) != 2:
+        raise ConfigError(f"{key}={value!r} must be a range [lo, hi] of two numbers.")
+    lo, hi = (check_value(key, v, strict) for v in value)
+    if lo > hi:
+        raise ConfigError(f"{key}={list(value)} has lo > hi; write it as [lo, hi] with lo <= hi.")
+    return lo, hi
+
+
+def parse_ranges(ranges: Mapping[str, Any] | None) -> dict[str, tuple[float, float]]:
+    """Validated ``drone.randomize``: ``{key: (lo, hi)}`` for keys of :data:`RANDOMIZABLE`."""
+    out: dict[str, tuple[float, float]] = {}
+    for key, value in dict(ranges or {}).items():
+        if key not in RANDOMIZABLE:
+            raise ConfigError(
+                f"drone.randomize.{key} cannot be randomised; choose among {', '.join(RANDOMIZABLE)}."
+            )
+        if value is not None:  # null switches one range off
+            out[key] = check_range(f"drone.randomize.{key}", value, strict=key in POSITIVE)
+    return out
+
+
+def draw_dynamics(params: DroneParams, seed: int) -> tuple[DroneParams, dict[str, Any]]:
+    """The drone of one run: each range of ``params.randomize`` drawn uniformly from the run's
+    seed (its own stream, so the start-pose jitter is unchanged); returns the drawn parameters
+    and the response they give (for the run's record)."""
+    drawn: dict[str, float] = {}
+    if params.randomize:
+        rng = np.random.default_rng([int(seed) % 2**63, DYNAMICS_STREAM])
+        # a fixed order (RANDOMIZABLE), so a draw does not depend on how the config lists them
+        for key in RANDOMIZABLE:
+            if key in params.randomize:
+                lo, hi = params.randomize[key]
+                drawn[key] = float(rng.uniform(lo, hi))
+    p = replace(params, **drawn) if drawn else params
+    record: dict[str, Any] = {k: float(getattr(p, k)) for k in RANDOMIZABLE}
+    record["randomized"] = sorted(drawn)
+    return p, record
+
+
+def params_from_config(drone: Mapping[str, Any]) -> DroneParams:
+    """:class:`DroneParams` from the ``drone`` config; an unknown key is a clear error."""
+    known = {f.name for f in fields(DroneParams)}
+    unknown = sorted(set(drone) - known)
+    if unknown:
+        raise ConfigError(
+            f"drone: unknown key(s) {unknown}; known keys: {', '.join(sorted(known))}."
+        )
+    return DroneParams(**dict(drone))
 
 
 @dataclass
@@ -69,11 +151,11 @@ class KinematicDrone:
     def targets(self, pcmd: np.ndarray) -> tuple[float, float, float]:
         """Body velocity targets (forward, right) in m/s and yaw-rate target (rad/s, CCW)."""
         roll, pitch, yaw = (float(c) for c in np.clip(np.asarray(pcmd, float), -100, 100))
-        return (
-            pitch / 100.0 * self.p.max_speed,
-            roll / 100.0 * self.p.max_speed,
-            -yaw / 100.0 * math.radians(self.p.max_yaw_rate_deg),
+        v, w = (
+            self.p.gain * self.p.max_speed,
+            self.p.yaw_gain * math.radians(self.p.max_yaw_rate_deg),
         )
+        return pitch / 100.0 * v, roll / 100.0 * v, -yaw / 100.0 * w
 
     def step(self, pcmd: np.ndarray, duration: float) -> DroneState:
         """Hold ``pcmd`` = (roll, pitch, yaw) percentages for ``duration`` simulated seconds."""
