@@ -31,6 +31,7 @@ from nser.core.job import cli, parallel, to_container
 from nser.core.resume import check_folder, identify_files
 from nser.core.schema import validate_config
 from nser.flight.goal import save_goal
+from nser.flight.latency import latency_summary
 from nser.flight.loop import fly
 from nser.flight.session import Session, build_session
 from nser.report.metrics import error_source, log_metrics, metrics_document
@@ -74,6 +75,8 @@ def fly_one(cfg: dict, pose: str, k: int, flights_dir: str) -> dict:
         "start": res.start,
         "error": res.error,
         "error_source": error_source(cfg["controller"]["name"], s.monitor),
+        "dynamics": res.dynamics,  # the run's drone response and command latency (drawn per run)
+        "latency": latency_summary(df),  # the controller's time in the loop (wall clock)
         **log_metrics(csv, res.status, cfg["flight"]["termination"], s.backend.intr.width),
     }
     write_json(Path(flights_dir) / f"{name}.json", summary)  # last: marks the flight done
