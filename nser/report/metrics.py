@@ -40,6 +40,9 @@ RATE_KEYS = ("success", "converged", "terminated_by_rule")  # per flight: True /
 CONFIDENCE = 0.95
 BOOTSTRAP_RESAMPLES = 9999
 BOOTSTRAP_SEED = 0  # fixed: the same flights give the same intervals, byte for byte
+# Flight-log columns measured on the wall clock (the controller's own time per frame): they
+# differ run to run; every other column, and metrics.json, is a function of config and seed.
+WALL_CLOCK_COLUMNS = ("ctrl_ms",)
 
 
 def arrival_px(termination: Mapping[str, Any] | None, width: int) -> float:
