@@ -81,13 +81,26 @@ def nv12_of(i420_frame: np.ndarray, w: int, h: int) -> np.ndarray:
     return np.vstack([y, uv.reshape(h // 2, w)])
 
 
+class TimedCalls(list):
+    """A call log that also notes the clock time of each call (in ``times``)."""
+
+    def __init__(self, clock, times):
+        super().__init__()
+        self.clock, self.times = clock, times
+
+    def append(self, item):
+        self.times.append(self.clock.t)
+        super().append(item)
+
+
 class ScriptedLink:
     """A drone double with the OlympeLink methods: streams synthetic frames on a virtual clock
     and records every call. ``stall_at`` stops the stream; ``flying`` can be scripted."""
 
     def __init__(self, clock: VClock, w: int = 320, h: int = 180, fps: float = 30.0) -> None:
         self.clock, self.w, self.h, self.fps = clock, w, h, fps
-        self.calls: list[tuple] = []
+        self.call_times: list[float] = []  # the clock time of each call
+        self.calls: list[tuple] = TimedCalls(clock, self.call_times)
         self.on_frame = None
         self.next_frame_t = None
         self.stall_at: float | None = None
@@ -804,3 +817,351 @@ def test_importing_nser_and_twin_jobs_never_import_olympe():
         [sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=120
     )
     assert res.returncode == 0 and "ok" in res.stdout, res.stderr[-2000:]
+
+
+# ---- landing that cannot be skipped, watchdog, refused commands, PCMD scale ------------------
+
+
+def test_a_failing_hover_does_not_skip_the_landing(tmp_path):
+    clock = VClock()
+
+    class HoverFails(ScriptedLink):
+        def hover(self):
+            super().hover()
+            raise RuntimeError("piloting interface gone")
+
+    link = HoverFails(clock)
+    b = make_backend(link, clock, tmp_path)
+    ctrl = ScriptedController(lambda i: ([5, 5, 5], True))
+    res = fly_scripted(b, ctrl, dict(FLIGHT, termination={"timeout_s": 1.0, "lost_timeout_s": 10}))
+    b.close()
+    assert res.status == "timeout"
+    assert link.names()[-3:] == ["hover", "land", "close"]
+    assert b.safety.state is State.LANDED
+
+
+@pytest.fixture
+def job_sigterm():
+    """The job layer's SIGTERM handler (nser.core.job): SIGTERM unwinds as SystemExit(143)."""
+    import signal
+
+    old = signal.signal(signal.SIGTERM, lambda *_: sys.exit(128 + signal.SIGTERM))
+    yield signal
+    signal.signal(signal.SIGTERM, old)
+
+
+def test_a_second_sigterm_while_landing_is_held_until_the_drone_has_landed(job_sigterm):
+    """First SIGTERM in the loop, the second one arrives (a real signal) during the hover."""
+    signal = job_sigterm
+    clock = VClock()
+
+    class SecondSignal(ScriptedLink):
+        def hover(self):
+            super().hover()
+            signal.raise_signal(signal.SIGTERM)
+
+    link = SecondSignal(clock)
+    b = make_backend(link, clock)
+    ctrl = ScriptedController(
+        lambda i: ([5, 5, 5], True), fail_at=4, exc=SystemExit(128 + signal.SIGTERM)
+    )
+    with pytest.raises(SystemExit):
+        fly_scripted(b, ctrl)
+    assert link.names()[-2:] == ["hover", "land"]
+    assert b.safety.state is State.LANDED and b.safety.reason == "interrupted"
+
+
+def test_a_second_ctrl_c_while_landing_retries_the_landing():
+    """A real SIGINT during the first Landing: the landing is sent again and confirmed."""
+    import signal
+
+    clock = VClock()
+
+    class CtrlCOnce(ScriptedLink):
+        def land(self, timeout):
+            first = "land" not in self.names()
+            out = super().land(timeout)
+            if first:
+                signal.raise_signal(signal.SIGINT)
+            return out
+
+    link = CtrlCOnce(clock)
+    b = make_backend(link, clock)
+    ctrl = ScriptedController(lambda i: ([5, 5, 5], True), fail_at=4, exc=KeyboardInterrupt())
+    with pytest.raises(KeyboardInterrupt):
+        fly_scripted(b, ctrl)
+    assert link.names()[-3:] == ["hover", "land", "land"]
+    assert b.safety.state is State.LANDED and b.safety.reason == "interrupted"
+
+
+def test_a_second_sigterm_after_a_normal_ending_is_raised_after_the_landing(job_sigterm):
+    signal = job_sigterm
+    clock = VClock()
+
+    class SignalInLanding(ScriptedLink):
+        signalled = False
+
+        def land(self, timeout):
+            if not self.signalled:  # SystemExit before the first Landing goes out
+                self.signalled = True
+                signal.raise_signal(signal.SIGTERM)
+            return super().land(timeout)
+
+    link = SignalInLanding(clock)
+    b = make_backend(link, clock)
+    ctrl = ScriptedController(lambda i: ([5, 5, 5], True))
+    with pytest.raises(SystemExit):
+        fly_scripted(b, ctrl, dict(FLIGHT, termination={"timeout_s": 0.5, "lost_timeout_s": 10}))
+    assert link.names().count("land") == 1 and b.safety.state is State.LANDED
+
+
+def test_watchdog_lands_while_a_controller_call_hangs(tmp_path):
+    """The controller blocks (real time) on frame 5; the watchdog thread lands the drone
+    while it is still blocked, and nothing is piloted after the landing."""
+    clock = VClock()
+    link = ScriptedLink(clock)
+    b = make_backend(link, clock, tmp_path, safety={"watchdog_s": 0.3, "watchdog_first_s": 5.0})
+    release = threading.Event()
+    landed_while_hung: list[bool] = []
+
+    class Hangs(ScriptedController):
+        def __call__(self, obs):
+            if self.i == 5:
+                t0 = time.monotonic()
+                while not release.is_set() and time.monotonic() - t0 < 5.0:
+                    if b.safety.state is State.LANDED:
+                        landed_while_hung.append(True)
+                        break
+                    time.sleep(0.01)
+            return super().__call__(obs)
+
+    ctrl = Hangs(lambda i: ([10, 0, 0], True))
+    t0 = time.monotonic()
+    res = fly_scripted(b, ctrl)
+    b.close()
+    assert landed_while_hung == [True] and time.monotonic() - t0 < 4.0
+    assert res.status == "watchdog" and b.watchdog.fired >= 0.3
+    names = link.names()
+    assert names.count("land") == 1 and "piloting" not in names[names.index("land") :]
+    assert len(link.pilots()) == 5
+    meta = check_run(tmp_path / "runs" / "flight")
+    assert meta["status"] == "watchdog" and meta["watchdog_s"] == 0.3
+
+
+def test_watchdog_stays_quiet_on_a_normal_flight():
+    clock = VClock()
+    link = ScriptedLink(clock)
+    b = make_backend(link, clock, safety={"watchdog_s": 0.2, "watchdog_first_s": 0.5})
+    ctrl = ScriptedController(lambda i: ([3, 0, 0], True))
+    res = fly_scripted(b, ctrl, dict(FLIGHT, termination={"timeout_s": 2.0, "lost_timeout_s": 10}))
+    b.close()
+    assert res.status == "timeout" and b.watchdog.fired is None
+
+
+@pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf])
+def test_non_finite_commands_are_never_sent_and_the_flight_lands_with_error(bad, tmp_path):
+    clock = VClock()
+    link = ScriptedLink(clock)
+    b = make_backend(link, clock, tmp_path)
+
+    class Garbage(ScriptedController):
+        def __call__(self, obs):
+            d = super().__call__(obs)
+            if self.i > 3:
+                return Decision(
+                    np.array([bad, 5.0, 5.0]), np.zeros(3), None, None, 200.0, 1.0, True
+                )
+            return d
+
+    res = fly_scripted(b, Garbage(lambda i: ([5, 5, 5], True)))
+    b.close()
+    p = link.pilots()
+    assert np.isfinite(p).all() and (np.abs(p[:, :3]) <= 30).all()
+    assert (p[3:] == 0).all()  # the garbage command went out as a hover
+    assert res.status == "error" and b.safety.state is State.LANDED
+    assert link.names()[-3:] == ["hover", "land", "close"]
+
+
+def test_the_student_turns_non_finite_outputs_into_a_hover():
+    from nser.flight.student_controller import StudentController
+
+    class Net:
+        def predict_pcmd(self, rgb, rounded=True):
+            return np.array([np.nan, 3.0, np.inf])
+
+    for q in ("round", "error_feedback"):
+        d = StudentController(Net(), q)(Observation(0.0, np.zeros((8, 8, 3), np.uint8)))
+        assert (d.pcmd == 0).all() and d.pcmd.dtype.kind == "i"
+
+
+def test_refused_piloting_commands_are_counted_and_land_the_drone(tmp_path):
+    """The link drops mid-flight: drone.piloting returns False; 3 in a row end the flight."""
+    clock = VClock()
+    link = ScriptedLink(clock)
+    b = make_backend(link, clock, tmp_path)
+
+    class Drop(ScriptedController):
+        def __call__(self, obs):
+            if self.i == 6:
+                link.piloting_ok = False
+            return super().__call__(obs)
+
+    res = fly_scripted(b, Drop(lambda i: ([5, 5, 5], True)))
+    b.close()
+    assert res.status == "piloting_failed", (res.status, res.error)
+    assert b.sent_count == 6 and b.piloting_failures == 3
+    assert link.names()[-3:] == ["hover", "land", "close"]
+    meta = check_run(tmp_path / "runs" / "flight")
+    assert meta["commands_sent"] == 6 and meta["piloting_failures"] == 3
+    df = read_table(tmp_path / "runs" / "flight")
+    assert (df["sent_roll"].iloc[6:] == 0).all()  # refused commands are not recorded as sent
+
+
+def test_an_unconfirmed_gimbal_angle_lands_before_tracking():
+    clock = VClock()
+    link = ScriptedLink(clock)
+    link.gimbal_ok = False
+    b = make_backend(link, clock)
+    with pytest.raises(SafetyStop, match="gimbal"):
+        b.start("left", 0, 45.0)
+    assert link.names()[-2:] == ["hover", "land"] and b.safety.reason == "gimbal"
+    assert "piloting" not in link.names()
+
+
+def test_pcmd_scale_is_read_recorded_and_settable(tmp_path):
+    clock = VClock()
+    link = ScriptedLink(clock)
+    b = make_backend(link, clock, tmp_path / "read")
+    fly_scripted(
+        b,
+        ScriptedController(lambda i: ([1, 0, 0], True)),
+        dict(FLIGHT, termination={"timeout_s": 0.3, "lost_timeout_s": 10}),
+    )
+    b.close()
+    assert "set_limit" not in link.names()
+    meta = check_run(tmp_path / "read" / "runs" / "flight")
+    assert meta["max_tilt_deg"] == 20.0 and meta["max_rotation_speed_dps"] == 200.0
+    assert meta["drone_limits"]["max_tilt_deg"] == {"current": 20.0, "min": 1.0, "max": 40.0}
+
+    link = ScriptedLink(clock)
+    b = make_backend(link, clock, tmp_path / "set", max_tilt_deg=10, max_rotation_speed_dps=60)
+    fly_scripted(
+        b,
+        ScriptedController(lambda i: ([1, 0, 0], True)),
+        dict(FLIGHT, termination={"timeout_s": 0.3, "lost_timeout_s": 10}),
+    )
+    b.close()
+    assert ("set_limit", "max_tilt_deg", 10.0) in link.calls
+    assert ("set_limit", "max_rotation_speed_dps", 60.0) in link.calls
+    assert link.names().index("set_limit") < link.names().index("takeoff")
+    meta = check_run(tmp_path / "set" / "runs" / "flight")
+    assert meta["max_tilt_deg"] == 10.0 and meta["max_rotation_speed_dps"] == 60.0
+
+    link = ScriptedLink(clock)
+    b = make_backend(link, clock, max_rotation_speed_dps=500)
+    with pytest.raises(ConfigError, match=r"max_rotation_speed_dps=500 is outside .*\[3, 200\]"):
+        b.start("left", 0, 45.0)
+    assert "takeoff" not in link.names()
+    with pytest.raises(ConfigError, match="max_tilt_deg"):
+        OlympeConfig.from_cfg({"address": "10.202.0.1", "max_tilt_deg": "steep"})
+
+
+# ---- the student's lost-target rule off the twin ---------------------------------------------
+
+
+class RedCar:
+    """A visibility perception double: the target is 'found' when red pixels are in view
+    (the scripted frames draw the car as a red box)."""
+
+    needs_rgb = True
+
+    def __init__(self):
+        self.calls = 0
+
+    def reset(self):
+        pass
+
+    def __call__(self, obs):
+        from nser.perception.base import PerceptionResult
+
+        self.calls += 1
+        rgb = obs.rgb.astype(int)
+        mask = (rgb[..., 0] > 150) & (rgb[..., 1] < 80)
+        if mask.sum() < 10:
+            return PerceptionResult(None)
+        ys, xs = np.nonzero(mask)
+        box = np.array(
+            [
+                [xs.min(), ys.min()],
+                [xs.max(), ys.min()],
+                [xs.max(), ys.max()],
+                [xs.min(), ys.max()],
+            ],
+            float,
+        )
+        return PerceptionResult(box)
+
+
+class CarLeaves(ScriptedLink):
+    def __init__(self, clock, leave_at):
+        super().__init__(clock)
+        self.leave_at = leave_at
+
+    def image(self, t):
+        if t < self.leave_at:
+            return super().image(t)
+        return np.full((self.h, self.w, 3), 90, np.uint8)
+
+
+class StudentLike(ScriptedController):
+    termination_rule = "student"  # no perception: its decision is always "valid"
+
+
+def test_student_off_the_twin_hovers_within_1s_of_losing_the_car_then_lands(tmp_path):
+    clock = VClock()
+    leave_at = clock.t + 3.0
+    link = CarLeaves(clock, leave_at)
+    watch = RedCar()
+    cfg = OlympeConfig.from_cfg(
+        {
+            "address": "10.202.0.1",
+            "confirm": False,
+            "gimbal_settle_s": 0.5,
+            "record": {"enabled": True, "root": str(tmp_path), "name": "flight"},
+        }
+    )
+    b = OlympeBackend(
+        link,
+        Intrinsics.from_hfov(160, 90),
+        cfg,
+        SafetyConfig(),
+        now=clock.now,
+        sleep=clock.sleep,
+        visibility=watch,
+    )
+    res = fly_scripted(b, StudentLike(lambda i: ([20, 20, 20], True)))
+    b.close()
+    assert res.status == "lost", (res.status, res.error)
+    pil = [(c, t) for c, t in zip(link.calls, link.call_times, strict=True) if c[0] == "piloting"]
+    moving = [t for c, t in pil if any(c[1:4])]
+    hover = [t for c, t in pil if not any(c[1:4])]
+    assert moving and hover and max(moving) < leave_at + 1.0  # hovering within 1 s
+    assert min(hover) > leave_at
+    land_t = link.call_times[link.names().index("land")]
+    assert 3.0 <= land_t - leave_at <= 4.0  # backend.safety.lost_timeout_s = 3 s after that
+    frames = len(res.rows)
+    assert 0 < watch.calls < frames / 2  # a low-rate watch, not every frame
+    df = read_table(tmp_path / "runs" / "flight")
+    assert df["target_visible"].iloc[0] and not df["target_visible"].iloc[-1]
+
+
+def test_student_on_a_real_drone_needs_a_visibility_perception():
+    link = ScriptedLink(VClock())
+    cfg = fly_cfg("controller=student", "backend.dry_run=true")
+    with pytest.raises(ConfigError, match="perception=learned"):
+        OlympeBackend.from_config(cfg, link=link)
+    off = fly_cfg("controller=student", "backend.dry_run=true", "backend.visibility_every_s=0")
+    assert OlympeBackend.from_config(off, link=link).visibility is None
+    ok = fly_cfg("controller=student", "perception=learned", "backend.dry_run=true")
+    b = OlympeBackend.from_config(ok, link=link, visibility=RedCar())
+    assert isinstance(b.visibility, RedCar) and b.cfg.visibility_every_s == 0.25
