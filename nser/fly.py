@@ -13,6 +13,7 @@ from omegaconf import DictConfig
 from nser.core.io import atomic_write_text
 from nser.core.job import cli, to_container
 from nser.flight.goal import save_goal
+from nser.flight.latency import latency_summary
 from nser.flight.loop import fly
 from nser.flight.session import build_session
 from nser.report.metrics import error_source, log_metrics
@@ -62,6 +63,8 @@ def run(cfg: DictConfig, out: Path) -> dict:
         "start": res.start,
         "error": res.error,
         "error_source": error_source(c["controller"]["name"], s.monitor),
+        "dynamics": res.dynamics,
+        "latency": latency_summary(df),
         **m,
     }
 

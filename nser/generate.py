@@ -26,7 +26,7 @@ from nser.flight.disturbance import CommandDisturbance, DisturbanceConfig
 from nser.sim.drone import DroneParams, DroneState, KinematicDrone
 from nser.sim.textures import CARPET_STYLES
 from nser.sim.trajectories import TRAJECTORIES, follow, make_waypoints, reached
-from nser.sim.twin import GIMBAL_RANGE_DEG, QUALITIES, Twin
+from nser.sim.twin import GIMBAL_RANGE_DEG, QUALITIES, Twin, check_scene
 
 log = logging.getLogger(__name__)
 
@@ -113,6 +113,8 @@ def run_specs(g: Mapping, sim: Mapping | None = None) -> list[dict]:
 
 
 def validate(cfg: DictConfig) -> None:
+    # the user's files (target mesh, floor/wall images, calibration) before anything is written
+    check_scene(to_container(cfg.sim), to_container(cfg.camera))
     g = cfg.generate
     for key in ("train_runs", "val_runs", "frames_per_run", "record_every", "workers"):
         if int(g[key]) < (1 if key in ("frames_per_run", "record_every", "workers") else 0):
@@ -255,6 +257,7 @@ def _teacher_flight(spec: dict, twin: Twin, cfg: dict, writer: RunWriter) -> dic
         "goal_points": goal.tolist(),
         "controller": cfg["controller"]["name"],
         "perception": cfg["perception"]["name"],
+        "dynamics": res.dynamics,  # the run's drone response and command latency
     }
 
 
