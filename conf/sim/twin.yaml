@@ -9,9 +9,24 @@ car:
   urdf: racecar/racecar.urdf     # from pybullet_data, or a path to your own URDF
   scale: 0.51                    # goal view ≈ 47 px wide like the authors' goal box (DESIGN §5)
   yaw_deg: 0.0                   # the car's front points toward +x
+target:                          # your own car from a mesh file instead of car.urdf (docs/user_scene.md)
+  mesh: null                     # OBJ (+MTL, textures) | GLB/GLTF | STL | PLY; FBX: `assimp export car.fbx car.glb`
+  length_m: null                 # the real car's length, front to back (m): the mesh is scaled to it
+  front_axis: +x                 # the mesh axis toward the car's front: +x -x +y -y +z -z
+  up_axis: +z                    # the mesh axis pointing up
+  color: [0.75, 0.1, 0.1]        # RGB 0..1 for meshes without colours (STL, plain PLY)
+  cache_dir: outputs/cache/meshes   # the mesh converted for pybullet (keyed by content + settings)
 carpet:
   style: persian                 # shag | persian | stripes | checker
   seed: 0
+floor:
+  image: null                    # a photo of your carpet (or a list: one per twin, floor.pick / sim.seed) replaces carpet.style
+  tile_m: null                   # metres (along x) one copy of the photo covers, tiled; null: one copy over room.carpet_size
+  pick: null                     # index into a list of images; null: sim.seed
+walls:
+  image: null                    # an image (or a list) for the four walls
+  tile_m: 2.0                    # metres one copy covers along the wall
+  pick: null
 room:
   carpet_size: [5.0, 4.0]        # m (x, y), centred on the car
   size: [9.0, 8.0]               # m, walls

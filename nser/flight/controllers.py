@@ -67,6 +67,10 @@ class TeacherController:
     ) -> None:
         self.perception = perception
         self.needs_rgb = perception.needs_rgb
+        # keypoints and goals are measured in the camera's frames; a calibrated lens
+        # (intr.lens) maps them to its ideal pinhole first, where the IBVS law holds
+        self.intr = intr
+        goal = intr.undistort(np.asarray(goal, float))
         ib = cfg["ibvs"]
         try:
             self.law = IBVSController(
@@ -94,7 +98,7 @@ class TeacherController:
     def __call__(self, obs: Observation) -> Decision:
         res = self.perception(obs)
         self.last = res
-        step = self.law.compute(res.keypoints)
+        step = self.law.compute(self.intr.undistort(res.keypoints))
         return Decision(
             step.pcmd,
             step.v,

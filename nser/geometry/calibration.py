@@ -343,3 +343,26 @@ def load_calibration(path: str | Path, size: tuple[int, int] | None = None) -> C
             "file, width/height keys to a YAML/JSON file, or set camera.calibration_size=[W,H]."
         )
     return from_matrix(K, final[0], final[1], _first(d, _D_KEYS), str(path))
+
+
+def render_maps(
+    cal: Calibration, max_grow: float = 1.6
+) -> tuple[Intrinsics, np.ndarray, np.ndarray]:
+    """How to render a calibrated camera: an ideal pinhole view, then one ``cv2.remap``.
+
+    Returns the ideal pinhole to render (f = fx, its image grown so that it holds every ray the
+    real image sees, at most ``max_grow`` times each side) and the remap grids (H, W) float32
+    that give, for each real pixel, where to sample that ideal render.
+    """
+    w, h = cal.width, cal.height
+    u, v = np.meshgrid(np.arange(w, dtype=np.float64) + 0.5, np.arange(h, dtype=np.float64) + 0.5)
+    ideal = cal.undistort(np.stack([u.ravel(), v.ravel()], axis=1))
+    grow = np.array([(max_grow - 1) / 2 * w, (max_grow - 1) / 2 * h])
+    lo = np.maximum(np.floor(np.nanmin(ideal, axis=0)) - 1, -grow)
+    hi = np.minimum(np.ceil(np.nanmax(ideal, axis=0)) + 1, np.array([w, h]) + grow)
+    lo, hi = np.minimum(lo, 0.0), np.maximum(hi, [w, h])
+    size = (hi - lo).astype(int)
+    render = Intrinsics(int(size[0]), int(size[1]), cal.fx, cal.cx - lo[0], cal.cy - lo[1])
+    mx = (ideal[:, 0] - lo[0] - 0.5).reshape(h, w).astype(np.float32)
+    my = (ideal[:, 1] - lo[1] - 0.5).reshape(h, w).astype(np.float32)
+    return render, np.nan_to_num(mx, nan=-1.0), np.nan_to_num(my, nan=-1.0)

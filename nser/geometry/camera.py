@@ -8,9 +8,13 @@ scaled with :func:`pixel_scale`.
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from nser.geometry.calibration import Calibration
 
 REF_WIDTH = 640
 REF_HEIGHT = 360
@@ -24,18 +28,49 @@ def pixel_scale(width: int) -> float:
 
 @dataclass(frozen=True)
 class Intrinsics:
-    """Square-pixel pinhole intrinsics; ``f`` in pixels, principal point at (cx, cy)."""
+    """Square-pixel pinhole intrinsics; ``f`` in pixels, principal point at (cx, cy).
+
+    ``lens``: the real camera's calibration when its frames are not this ideal pinhole (lens
+    distortion or non-square pixels, :mod:`nser.geometry.calibration`); pixels measured in such
+    a frame go through :meth:`undistort` before any pinhole geometry (IBVS) is applied to them.
+    """
 
     width: int
     height: int
     f: float
     cx: float
     cy: float
+    lens: Calibration | None = field(default=None, compare=False, repr=False)
 
     @classmethod
     def from_hfov(cls, width: int, height: int, hfov_deg: float = REF_HFOV_DEG) -> Intrinsics:
         f = (width / 2.0) / math.tan(math.radians(hfov_deg) / 2.0)
         return cls(int(width), int(height), f, width / 2.0, height / 2.0)
+
+    @classmethod
+    def from_calibration(cls, cal: Calibration) -> Intrinsics:
+        """The ideal pinhole of a calibrated camera (f = fx), carrying the lens when it matters."""
+        ideal = cal.intrinsics()
+        return cls(
+            ideal.width, ideal.height, ideal.f, ideal.cx, ideal.cy, None if cal.is_ideal else cal
+        )
+
+    @property
+    def centred(self) -> bool:
+        """Principal point at the image centre (what pybullet's ``fov`` projection assumes)."""
+        return math.isclose(self.cx, self.width / 2.0) and math.isclose(self.cy, self.height / 2.0)
+
+    def undistort(self, uv: np.ndarray | None) -> np.ndarray | None:
+        """Pixels of a real frame → pixels of this ideal pinhole (unchanged without a lens)."""
+        if uv is None or self.lens is None:
+            return uv
+        return self.lens.undistort(uv).reshape(np.shape(uv))
+
+    def distort(self, uv: np.ndarray | None) -> np.ndarray | None:
+        """Pixels of this ideal pinhole → pixels of the real frame (unchanged without a lens)."""
+        if uv is None or self.lens is None:
+            return uv
+        return self.lens.distort(uv).reshape(np.shape(uv))
 
     @property
     def hfov_deg(self) -> float:
@@ -52,13 +87,9 @@ class Intrinsics:
 
     def scaled(self, factor: float) -> Intrinsics:
         """Intrinsics of the same camera at ``factor`` times the resolution (supersampling)."""
-        return Intrinsics(
-            int(round(self.width * factor)),
-            int(round(self.height * factor)),
-            self.f * factor,
-            self.cx * factor,
-            self.cy * factor,
-        )
+        w, h = int(round(self.width * factor)), int(round(self.height * factor))
+        lens = None if self.lens is None else self.lens.scaled(w, h)
+        return Intrinsics(w, h, self.f * factor, self.cx * factor, self.cy * factor, lens)
 
     def project(self, points_cam: np.ndarray) -> np.ndarray:
         """Project camera-frame points (N, 3) to pixels (N, 2); points behind give NaN."""
@@ -75,7 +106,10 @@ class Intrinsics:
         )
 
     def to_dict(self) -> dict:
-        return asdict(self)
+        d = {"width": self.width, "height": self.height, "f": self.f, "cx": self.cx, "cy": self.cy}
+        if self.lens is not None:
+            d["lens"] = self.lens.to_dict()
+        return d
 
 
 def camera_rotation(yaw: float, pitch_down: float) -> np.ndarray:

@@ -21,6 +21,17 @@ from nser.geometry.camera import Intrinsics
 BACKGROUND_ID = -1
 
 
+def _obj_bounds(path: str) -> tuple[np.ndarray, np.ndarray]:
+    """Axis-aligned bounds of an OBJ's vertices (``v`` lines)."""
+    pts = [
+        [float(t) for t in line.split()[1:4]]
+        for line in Path(path).read_text().splitlines()
+        if line.startswith("v ")
+    ]
+    a = np.asarray(pts, float)
+    return a.min(0), a.max(0)
+
+
 @dataclass(frozen=True)
 class CarBody:
     """The car's body id and its footprint in the car frame (origin at the footprint centre)."""
@@ -38,8 +49,23 @@ def gl_view_matrix(cam_pos: np.ndarray, R_wc: np.ndarray) -> list[float]:  # noq
 
 
 def gl_projection_matrix(intr: Intrinsics, near: float, far: float) -> list[float]:
-    """pybullet's ``fov`` is vertical: f = (H/2) / tan(vfov/2) (DESIGN §5)."""
-    return pb.computeProjectionMatrixFOV(intr.vfov_deg, intr.width / intr.height, near, far)
+    """pybullet's ``fov`` is vertical: f = (H/2) / tan(vfov/2).
+
+    A principal point off the image centre (a calibrated camera) needs the general OpenGL
+    frustum of K instead: NDC x = 2(f·X/Z + cx)/W − 1, y = 1 − 2(f·Y/Z + cy)/H.
+    """
+    if intr.centred:
+        return pb.computeProjectionMatrixFOV(intr.vfov_deg, intr.width / intr.height, near, far)
+    w, h = float(intr.width), float(intr.height)
+    P = np.array(  # noqa: N806
+        [
+            [2 * intr.f / w, 0.0, 1 - 2 * intr.cx / w, 0.0],
+            [0.0, 2 * intr.f / h, 2 * intr.cy / h - 1, 0.0],
+            [0.0, 0.0, -(far + near) / (far - near), -2 * far * near / (far - near)],
+            [0.0, 0.0, -1.0, 0.0],
+        ]
+    )
+    return P.T.reshape(-1).tolist()  # column-major, like pybullet's own matrices
 
 
 def linear_depth(zbuf: np.ndarray, near: float, far: float) -> np.ndarray:
@@ -58,24 +84,23 @@ class Scene:
         distractors: int = 0,
         distractor_seed: int = 0,
         carpet_size: tuple[float, float] = (5.0, 4.0),
+        target_obj: str | Path | None = None,
     ) -> None:
+        """``target_obj``: a car-frame OBJ from :func:`nser.sim.assets.prepare_target_mesh`
+        (front +x, up +z, metres) used instead of the URDF."""
         if car_scale <= 0:
             raise ConfigError(f"sim.car.scale={car_scale!r} must be > 0.")
         self.client = pb.connect(pb.DIRECT)
         pb.setAdditionalSearchPath(pybullet_data.getDataPath(), physicsClientId=self.client)
-        path = car_urdf
-        if (
-            not Path(car_urdf).is_file()
-            and not (Path(pybullet_data.getDataPath()) / car_urdf).is_file()
-        ):
-            raise ConfigError(
-                f"sim.car.urdf={car_urdf!r} was found neither as a file nor in pybullet_data; "
-                "give the path of a URDF file."
-            )
-        uid = pb.loadURDF(
-            path, [0, 0, 0], globalScaling=car_scale, useFixedBase=True, physicsClientId=self.client
-        )
-        lo, hi = self._footprint(uid)
+        try:
+            if target_obj is not None:
+                uid = self._load_mesh(str(target_obj))
+            else:
+                uid = self._load_urdf(car_urdf, car_scale)
+            lo, hi = self._footprint(uid)
+        except BaseException:
+            self.close()
+            raise
         centre = (lo + hi) / 2
         yaw = math.radians(car_yaw_deg)
         self.car_yaw = yaw
@@ -91,6 +116,37 @@ class Scene:
         )
         self.distractor_ids: list[int] = []
         self._add_distractors(distractors, distractor_seed, carpet_size)
+
+    def _load_urdf(self, car_urdf: str, car_scale: float) -> int:
+        if (
+            not Path(car_urdf).is_file()
+            and not (Path(pybullet_data.getDataPath()) / car_urdf).is_file()
+        ):
+            raise ConfigError(
+                f"sim.car.urdf={car_urdf!r} was found neither as a file nor in pybullet_data; "
+                "give the path of a URDF file."
+            )
+        return pb.loadURDF(
+            car_urdf,
+            [0, 0, 0],
+            globalScaling=car_scale,
+            useFixedBase=True,
+            physicsClientId=self.client,
+        )
+
+    def _load_mesh(self, obj: str) -> int:
+        """A static body of the converted mesh: textured visual, box collision of its extents."""
+        vis = pb.createVisualShape(pb.GEOM_MESH, fileName=obj, physicsClientId=self.client)
+        if vis < 0:
+            raise ConfigError(f"pybullet could not load the converted target mesh {obj}.")
+        lo, hi = _obj_bounds(obj)
+        col = pb.createCollisionShape(
+            pb.GEOM_BOX,
+            halfExtents=((hi - lo) / 2).tolist(),
+            collisionFramePosition=((hi + lo) / 2).tolist(),
+            physicsClientId=self.client,
+        )
+        return pb.createMultiBody(0, col, vis, [0, 0, 0], physicsClientId=self.client)
 
     def close(self) -> None:
         try:

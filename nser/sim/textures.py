@@ -95,3 +95,40 @@ def wall_texture(seed: int, tile_m: float = 2.0, pixels_per_m: float = 60.0) -> 
     )
     img = col[None, None] * (0.92 + 0.12 * t[..., None])
     return np.clip(img, 0, 255).astype(np.uint8)
+
+
+def load_image(key: str, path: str) -> np.ndarray:
+    """An image file as uint8 RGB; a missing or unreadable file is a ConfigError naming ``key``."""
+    from pathlib import Path
+
+    from nser.core.errors import ConfigError
+
+    p = Path(str(path)).expanduser()
+    img = cv2.imread(str(p), cv2.IMREAD_COLOR) if p.is_file() else None
+    if img is None or img.size == 0:
+        why = "does not exist" if not p.is_file() else "is not an image OpenCV can read"
+        raise ConfigError(f"{key}={str(path)!r} {why}; give the path of a PNG or JPEG photo.")
+    return cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
+
+
+def tiled_texture(
+    img: np.ndarray, size_m: tuple[float, float], pixels_per_m: float, tile_m: float | None
+) -> np.ndarray:
+    """A texture of ``size_m`` (x, y) metres covered by copies of ``img``, ``tile_m`` m wide each.
+
+    The image's columns run along x and its rows along y at its own aspect ratio; ``tile_m=None``
+    stretches one copy over the whole surface (a photo of the whole carpet).
+    """
+    w, h = (
+        max(1, int(round(size_m[0] * pixels_per_m))),
+        max(1, int(round(size_m[1] * pixels_per_m))),
+    )
+    if tile_m is None:
+        interp = cv2.INTER_AREA if img.shape[1] > w else cv2.INTER_LINEAR
+        return cv2.resize(img, (w, h), interpolation=interp)
+    tw = max(1, int(round(float(tile_m) * pixels_per_m)))
+    th = max(1, int(round(tw * img.shape[0] / img.shape[1])))
+    interp = cv2.INTER_AREA if img.shape[1] > tw else cv2.INTER_LINEAR
+    tile = cv2.resize(img, (tw, th), interpolation=interp)
+    reps = (-(-h // th), -(-w // tw), 1)
+    return np.tile(tile, reps)[:h, :w]

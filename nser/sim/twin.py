@@ -20,15 +20,24 @@ import numpy as np
 import pybullet as pb
 
 from nser.core.errors import ConfigError, check_choice, check_range
+from nser.geometry.calibration import load_calibration, render_maps
 from nser.geometry.camera import Intrinsics, camera_rotation
 from nser.geometry.obb import PART_BACK, PART_FRONT
+from nser.sim.assets import prepare_target_mesh
 from nser.sim.room import Lighting, RoomGeometry, RoomRenderer
 from nser.sim.scene import Scene
-from nser.sim.textures import carpet_texture, floor_texture, wall_texture
+from nser.sim.textures import (
+    carpet_texture,
+    floor_texture,
+    load_image,
+    tiled_texture,
+    wall_texture,
+)
 
 log = logging.getLogger(__name__)
 
 GIMBAL_RANGE_DEG = (30.0, 90.0)
+TARGET_CACHE = "outputs/cache/meshes"  # converted target meshes (sim.target.cache_dir)
 QUALITIES = ("low", "high")
 RENDERERS = ("tiny", "egl", "auto")
 
@@ -59,6 +68,85 @@ class Frame:
         return T
 
 
+def camera_intrinsics(camera: Mapping[str, Any]) -> Intrinsics:
+    """The camera of the ``camera`` config: the Anafi's HFOV pinhole, or a calibration file.
+
+    With ``camera.calibration`` the file's K (and distortion) is scaled to camera.width×height;
+    the result is the ideal pinhole (f = fx) carrying the lens when frames are not that pinhole.
+    """
+    w, h = int(camera["width"]), int(camera["height"])
+    if w < 16 or h < 16:
+        raise ConfigError(f"camera.width/height={w}x{h} is too small (min 16).")
+    path = camera.get("calibration")
+    if not path:
+        return Intrinsics.from_hfov(w, h, float(camera["hfov_deg"]))
+    size = camera.get("calibration_size")
+    cal = load_calibration(str(path), None if size is None else (int(size[0]), int(size[1])))
+    cal_aspect, aspect = cal.width / cal.height, w / h
+    if abs(cal_aspect / aspect - 1) > 0.02:
+        log.warning(
+            "camera.calibration is for %dx%d px but frames are %dx%d: the aspect ratio changes, "
+            "so the frames are the calibrated image stretched",
+            cal.width,
+            cal.height,
+            w,
+            h,
+        )
+    return Intrinsics.from_calibration(cal.scaled(w, h))
+
+
+def _images(key: str, value: Any) -> list[np.ndarray]:
+    """One image or a list of images (for randomisation) from a path or a list of paths."""
+    if value is None or value == "" or value == []:
+        return []
+    paths = [value] if isinstance(value, str) else list(value)
+    return [load_image(key, p) for p in paths]
+
+
+def _pick(images: list[np.ndarray], pick: Any, seed: int) -> np.ndarray:
+    return images[(int(pick) if pick is not None else seed) % len(images)]
+
+
+@dataclass
+class SceneInputs:
+    """What the user's files give the twin, all checked before anything is built or written."""
+
+    intr: Intrinsics
+    floor_images: list[np.ndarray]
+    wall_images: list[np.ndarray]
+    target_obj: str | None = None
+    target_info: dict | None = None
+
+
+def check_scene(
+    sim: Mapping[str, Any], camera: Mapping[str, Any], convert: bool = True
+) -> SceneInputs:
+    """Read and check the calibration, floor/wall images and target mesh of a twin config.
+
+    Bad input is a ConfigError. ``convert=True`` also converts the target mesh for pybullet
+    (into its cache folder, only once the mesh has loaded and checked out).
+    """
+    intr = camera_intrinsics(camera)
+    floor = sim.get("floor") or {}
+    walls = sim.get("walls") or {}
+    inputs = SceneInputs(
+        intr,
+        _images("sim.floor.image", floor.get("image")),
+        _images("sim.walls.image", walls.get("image")),
+    )
+    for key, group in (("sim.floor.tile_m", floor), ("sim.walls.tile_m", walls)):
+        t = group.get("tile_m")
+        if t is not None and not (0.01 <= float(t) <= 100.0):
+            raise ConfigError(
+                f"{key}={t!r} must be the metres one copy of the image covers (0.01–100)."
+            )
+    target = sim.get("target") or {}
+    if target.get("mesh"):
+        obj, info = prepare_target_mesh(target, target.get("cache_dir") or TARGET_CACHE)
+        inputs.target_obj, inputs.target_info = str(obj), info
+    return inputs
+
+
 def _interp(name: str) -> int:
     check_choice("sim.qualities.*.interpolation", name, ("nearest", "linear"))
     return cv2.INTER_NEAREST if name == "nearest" else cv2.INTER_LINEAR
@@ -74,13 +162,14 @@ class Twin:
         self.quality = str(quality or sim.get("quality", "low"))
         check_choice("sim.quality", self.quality, QUALITIES)
         self.q = sim["qualities"][self.quality]
-        self.intr = Intrinsics.from_hfov(
-            int(camera["width"]), int(camera["height"]), float(camera["hfov_deg"])
-        )
-        if self.intr.width < 16 or self.intr.height < 16:
-            raise ConfigError(
-                f"camera.width/height={self.intr.width}x{self.intr.height} is too small (min 16)."
-            )
+        inputs = check_scene(sim, camera)
+        self.intr = inputs.intr
+        self.target_info = inputs.target_info
+        # a calibrated lens: render its ideal pinhole (grown to hold every ray), then remap
+        self._render_intr, self._lens_maps = self.intr, None
+        if self.intr.lens is not None:
+            self._render_intr, mx, my = render_maps(self.intr.lens)
+            self._lens_maps = (mx, my)
         self.near, self.far = float(camera.get("near", 0.02)), float(camera.get("far", 30.0))
         self.gimbal_deg = 45.0
         self.set_gimbal(float(camera.get("gimbal_deg", 45.0)))
@@ -96,21 +185,35 @@ class Twin:
             int(sim.get("distractors", 0)),
             int(sim.get("seed", 0)),
             self.geo.carpet_size,
+            target_obj=inputs.target_obj,
         )
         self._renderer = self._pick_renderer(str(sim.get("renderer", "tiny")))
         self._rng = np.random.default_rng(int(sim.get("seed", 0)) + 17)
         seed = int(sim.get("seed", 0))
         ppm = float(self.q["texture_ppm"])
-        self.textures = (
-            carpet_texture(
+        floor, walls = sim.get("floor") or {}, sim.get("walls") or {}
+        if inputs.floor_images:  # the user's carpet photo, tiled every floor.tile_m metres
+            t = floor.get("tile_m")
+            carpet = tiled_texture(
+                _pick(inputs.floor_images, floor.get("pick"), seed),
+                self.geo.carpet_size,
+                ppm,
+                None if t is None else float(t),
+            )
+        else:
+            carpet = carpet_texture(
                 str(sim["carpet"]["style"]),
                 int(sim["carpet"].get("seed", seed)),
                 self.geo.carpet_size,
                 ppm,
-            ),
-            floor_texture(seed, pixels_per_m=ppm / 2),
-            wall_texture(seed, pixels_per_m=ppm / 3),
-        )
+            )
+        if inputs.wall_images:  # one tile of walls.tile_m metres, repeated along the walls
+            img = _pick(inputs.wall_images, walls.get("pick"), seed)
+            tm = float(walls.get("tile_m") or 2.0)
+            wall = tiled_texture(img, (tm, tm * img.shape[0] / img.shape[1]), ppm, None)
+        else:
+            wall = wall_texture(seed, pixels_per_m=ppm / 3)
+        self.textures = (carpet, floor_texture(seed, pixels_per_m=ppm / 2), wall)
         lt = self.q["lighting"]
         self.lighting = Lighting(
             ambient=float(lt["ambient"]),
@@ -174,7 +277,8 @@ class Twin:
         """Render the view of a drone at (x, y, z, yaw) with ground truth."""
         cam_pos, R = self.camera_pose(x, y, z, yaw)  # noqa: N806
         ss = int(self.q.get("supersample", 1)) if rgb else 1
-        intr = self.intr.scaled(ss) if ss > 1 else self.intr
+        rintr = self._render_intr
+        intr = rintr.scaled(ss) if ss > 1 else rintr
         light = dict(self.q["lighting"])
         obj_rgb, obj_depth, seg = self.scene.render(
             intr, cam_pos, R, self.near, self.far, light, self._renderer
@@ -189,10 +293,14 @@ class Twin:
             image[obj] = obj_rgb[obj]
         if ss > 1:
             part = _downsample_parts(part, ss)
-            image = cv2.resize(
-                image, (self.intr.width, self.intr.height), interpolation=cv2.INTER_AREA
-            )
+            image = cv2.resize(image, (rintr.width, rintr.height), interpolation=cv2.INTER_AREA)
             depth = depth[ss // 2 :: ss, ss // 2 :: ss]
+        if self._lens_maps is not None:  # the lens: labels and depth nearest, colour linear
+            mx, my = self._lens_maps
+            part = cv2.remap(part, mx, my, cv2.INTER_NEAREST, borderValue=0)
+            depth = cv2.remap(depth, mx, my, cv2.INTER_NEAREST, borderValue=float("inf"))
+            if image is not None:
+                image = cv2.remap(image, mx, my, cv2.INTER_LINEAR, borderValue=(0, 0, 0))
         return Frame(
             rgb=image,
             part=part,
