@@ -1,0 +1,152 @@
+"""``python -m nser.perceval``: perception measured on any labelled frames.
+
+The frames are a run folder (twin, recorded or imported by ``nser.ingest``), a dataset root with
+``runs/``, or a folder of images; the ground truth is the run's own (masks/, parts/, labels/,
+boxes.csv) or ``perceval.labels`` (YOLO-seg or YOLO box txt files, COCO JSON, plain boxes; see
+:mod:`nser.data.ground_truth`). The perception under test is the learned teacher's front end:
+the YOLO weights given (``perception.yolo_weights``) and, when a splitter checkpoint is given,
+the mask splitter, whose part map orders the keypoints. Writes ``per_frame.csv``,
+``worst_frames.png`` and the means in ``summary.json``.
+"""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+from typing import Any
+
+import cv2
+import pandas as pd
+from omegaconf import DictConfig
+
+from nser.core.errors import ConfigError
+from nser.core.io import atomic_write_bytes, atomic_write_text
+from nser.core.job import cli, to_container
+from nser.data.ground_truth import read_truth
+from nser.perception.evaluation import SegmenterPredictor, evaluate, worst_sheet
+
+log = logging.getLogger(__name__)
+
+
+def build_predictor(p: dict) -> SegmenterPredictor:
+    """The perception under test from the ``perception`` group (learned only)."""
+    if p.get("name") != "learned":
+        raise ConfigError(
+            f"perception={p.get('name')!r} is not applicable: the oracle reads the ground truth it "
+            "would be scored against. Evaluate perception=learned with "
+            "perception.yolo_weights=best.pt (and optionally perception.splitter_checkpoint=X.ckpt)."
+        )
+    from nser.perception.learned import _checkpoint
+    from nser.perception.yolo import YoloSegmenter, refine_kwargs
+
+    device = str(p.get("device", "cpu"))
+    seg = YoloSegmenter(
+        _checkpoint(p.get("yolo_weights"), "yolo_weights", "yolo_sim"),
+        imgsz=int(p.get("imgsz", 320)),
+        conf=float(p.get("conf", 0.75)),
+        device=device,
+        **refine_kwargs(p.get("mask_refine")),
+    )
+    splitter = None
+    if p.get("splitter_checkpoint"):
+        from nser.perception.splitter import SplitterPredictor
+
+        splitter = SplitterPredictor(
+            _checkpoint(p["splitter_checkpoint"], "splitter_checkpoint", "splitter_sim"),
+            device=device,
+            mode=p.get("splitter_mode"),
+        )
+    return SegmenterPredictor(seg, splitter)
+
+
+def subsample(items: list, max_frames: int | None) -> list:
+    """At most ``max_frames`` items, evenly spread (all when None)."""
+    if max_frames is None:
+        return items
+    if not (isinstance(max_frames, int) and max_frames >= 1):
+        raise ConfigError(
+            f"perceval.max_frames={max_frames!r} must be null (all) or an integer >= 1."
+        )
+    return items[:: max(1, len(items) // max_frames)][:max_frames]
+
+
+def run_evaluation(c: dict, out: Path, predictor=None) -> dict[str, Any]:
+    """The job's body; ``predictor`` replaces the configured perception (tests, other callers)."""
+    e = c["perceval"]
+    if not e.get("source"):
+        raise ConfigError(
+            "perceval.source is not set: give a run folder, a dataset root (runs/) or a folder of "
+            "images with perceval.labels=PATH."
+        )
+    truths = read_truth(
+        e["source"],
+        e.get("labels"),
+        str(e.get("format", "auto")),
+        e.get("coco_category"),
+        e.get("front_points"),
+    )
+    truths = subsample(truths, e.get("max_frames"))
+    if predictor is None:
+        predictor = build_predictor(c["perception"])
+    from rich.progress import Progress
+
+    with Progress(disable=not e.get("progress", True)) as bar:
+        task = bar.add_task(f"perceval {len(truths)} frames", total=len(truths))
+        ev = evaluate(
+            truths,
+            predictor,
+            min_gt_pixels=float(e["min_gt_pixels"]),
+            keypoint_threshold_px=float(e["keypoint_threshold_px"]),
+            worst=int(e["worst"]),
+            on_frame=lambda: bar.advance(task),
+        )
+    table = out / "per_frame.csv"
+    atomic_write_text(table, pd.DataFrame(ev.rows).to_csv(index=False, float_format="%.4f"))
+    s = ev.summary
+    sheet = worst_sheet(
+        ev.worst,
+        {str(t.image): t for t in truths},
+        title=f"{e['source']}: {s['frames']} frames, detection {_pct(s['detection_rate'])}, "
+        f"mask IoU {_num(s['mask_iou'])}, keypoints {_num(s['keypoint_error_px'])} px",
+    )
+    sheet_path = None
+    if sheet is not None:
+        sheet_path = atomic_write_bytes(
+            out / "worst_frames.png", cv2.imencode(".png", sheet)[1].tobytes()
+        )
+    log.info(
+        "perception on %d frames: detection %s, box IoU %s, mask IoU %s, keypoint error %s px",
+        s["frames"],
+        _pct(s["detection_rate"]),
+        _num(s["box_iou"]),
+        _num(s["mask_iou"]),
+        _num(s["keypoint_error_px"]),
+    )
+    return {
+        "source": str(e["source"]),
+        "labels": e.get("labels"),
+        **s,
+        "per_frame_csv": str(table),
+        "worst_frames_png": str(sheet_path) if sheet_path else None,
+        "objective": s["mask_iou"] if s["mask_iou"] is not None else s["box_iou"],
+    }
+
+
+def _pct(v: float | None) -> str:
+    return "–" if v is None else f"{100 * v:.1f} %"
+
+
+def _num(v: float | None) -> str:
+    return "–" if v is None else f"{v:.3f}"
+
+
+def run(cfg: DictConfig, out: Path) -> dict:
+    return run_evaluation(to_container(cfg), out)
+
+
+def main() -> Any:
+    return cli("perceval", run)
+
+
+if __name__ == "__main__":
+    main()
