@@ -70,7 +70,39 @@ class Annotator:
     def done(self, i: int) -> bool:
         return self.part_path(i).is_file() and not self.overwrite
 
+    def index(self, i: object) -> int:
+        """``i`` as a frame index, or ConfigError (no negative indices: -1 is not 'the last')."""
+        if isinstance(i, bool) or not isinstance(i, int | float | str):
+            raise ConfigError(
+                f"frame index {i!r} must be an integer in [0, {len(self.frames) - 1}]."
+            )
+        try:
+            k = int(i)
+        except ValueError:
+            k = None
+        if k is None or k != float(i) or not 0 <= k < len(self.frames):
+            raise ConfigError(
+                f"frame index {i!r} must be an integer in [0, {len(self.frames) - 1}]."
+            )
+        return k
+
+    def front_point(self, i: int, front_xy: object) -> tuple[float, float]:
+        """A finite front point inside frame ``i`` (pixels), or ConfigError naming it."""
+        h, w = self.mask(i).shape
+        try:
+            x, y = (float(v) for v in front_xy)  # type: ignore[union-attr]
+        except (TypeError, ValueError):
+            x = y = float("nan")
+        if isinstance(front_xy, str) or not (0 <= x <= w and 0 <= y <= h):
+            raise ConfigError(
+                f"front point {front_xy!r} of frame {self.frames[i].name} must be two finite "
+                f"pixel coordinates inside the {w}×{h} image."
+            )
+        return x, y
+
     def annotate(self, i: int, front_xy: tuple[float, float]) -> np.ndarray:
+        i = self.index(i)
+        front_xy = self.front_point(i, front_xy)
         part = split_by_front_point(self.mask(i), front_xy)
         ok, buf = cv2.imencode(".png", part)
         atomic_write_bytes(self.part_path(i), buf.tobytes())
@@ -106,8 +138,15 @@ document.getElementById('f').onclick=function(e){const r=this.getBoundingClientR
 show();</script></body></html>"""
 
 
+MAX_BODY = 4096  # bytes of a POST body ({"i": .., "x": .., "y": ..} is ~40)
+
+
 def make_server(ann: Annotator, host: str, port: int) -> ThreadingHTTPServer:
-    """The annotation web page over ``ann`` (bind to localhost; reach it over SSH with -L)."""
+    """The annotation web page over ``ann`` (bind to localhost; reach it over SSH with -L).
+
+    Requests must name this server in ``Host`` (and, when sent, ``Origin``): another web site
+    open in the browser cannot post labels (nor read frames through DNS rebinding). Every error
+    is a JSON reply; the handler never dies on a bad request."""
 
     class Handler(BaseHTTPRequestHandler):
         def log_message(self, *args: Any) -> None:  # quiet
@@ -117,45 +156,113 @@ def make_server(ann: Annotator, host: str, port: int) -> ThreadingHTTPServer:
             self.send_response(code)
             self.send_header("Content-Type", ctype)
             self.send_header("Content-Length", str(len(body)))
+            self.send_header("X-Content-Type-Options", "nosniff")
             self.end_headers()
             self.wfile.write(body)
 
+        def _json(self, code: int, doc: dict) -> None:
+            self._send(code, json.dumps(doc).encode(), "application/json")
+
+        def _error(self, code: int, msg: str) -> None:
+            self._json(code, {"error": msg})
+
+        def _allowed_hosts(self) -> set[str]:
+            p = self.server.server_address[1]
+            names = {str(host), "127.0.0.1", "localhost", "[::1]"}
+            return {f"{n}:{p}" for n in names}
+
+        def _trusted(self) -> bool:
+            """Host (and Origin, when given) name this server; else answer 403."""
+            allowed = self._allowed_hosts()
+            if self.headers.get("Host", "") not in allowed:
+                self._error(403, "unexpected Host header; open the page at its printed address.")
+                return False
+            origin = self.headers.get("Origin")
+            if origin is not None and origin not in {f"http://{a}" for a in allowed}:
+                self._error(403, f"requests from {origin} are not accepted.")
+                return False
+            return True
+
         def do_GET(self) -> None:  # noqa: N802
-            if self.path in ("/", "/index.html"):
-                start = next((k for k in range(len(ann.frames)) if not ann.done(k)), 0)
-                page = PAGE % {
-                    "n": len(ann.frames),
-                    "run": html.escape(str(ann.run)),
-                    "start": start,
-                }
-                return self._send(200, page.encode(), "text/html; charset=utf-8")
-            if self.path.startswith("/frame/"):
-                try:
-                    i = int(self.path.split("/")[2].split(".")[0])
+            try:
+                if not self._trusted():
+                    return None
+                if self.path in ("/", "/index.html"):
+                    start = next((k for k in range(len(ann.frames)) if not ann.done(k)), 0)
+                    page = PAGE % {
+                        "n": len(ann.frames),
+                        "run": html.escape(str(ann.run)),
+                        "start": start,
+                    }
+                    return self._send(200, page.encode(), "text/html; charset=utf-8")
+                if self.path.startswith("/frame/"):
+                    name = self.path.split("?")[0].split("/")[2]
+                    if not name.endswith(".png") or not name[:-4].isdigit():
+                        return self._error(404, f"no frame {name!r}")
+                    i = ann.index(int(name[:-4]))
                     return self._send(200, ann.overlay_png(i), "image/png")
-                except (ValueError, IndexError):
-                    return self._send(404, b"no such frame", "text/plain")
-            self._send(404, b"not found", "text/plain")
+                self._error(404, "not found")
+            except (ConfigError, DataError, IndexError) as exc:
+                self._error(404, " ".join(str(exc).split()))
+            except Exception as exc:  # noqa: BLE001 - a bad request never kills the page
+                log.exception("annotate: GET %s failed", self.path)
+                self._error(500, f"{type(exc).__name__}: {exc}")
+
+        def _body(self) -> Any:
+            """The JSON body, or None after an error reply (size, type, syntax)."""
+            if self.headers.get_content_type() != "application/json":
+                self._error(415, "send the annotation as application/json.")
+                return None
+            try:
+                n = int(self.headers.get("Content-Length", ""))
+            except ValueError:
+                self._error(411, "a Content-Length header is required.")
+                return None
+            if not 0 < n <= MAX_BODY:
+                self._error(413, f"the body must hold 1 to {MAX_BODY} bytes (got {n}).")
+                return None
+            try:
+                d = json.loads(self.rfile.read(n), parse_constant=_no_constant)
+            except (ValueError, UnicodeDecodeError) as exc:
+                self._error(400, f"the body is not valid JSON ({exc}).")
+                return None
+            if not isinstance(d, dict) or not {"i", "x", "y"} <= set(d):
+                self._error(400, 'the body must be a JSON object {"i": frame, "x": px, "y": px}.')
+                return None
+            return d
 
         def do_POST(self) -> None:  # noqa: N802
-            if self.path != "/annotate":
-                return self._send(404, b"not found", "text/plain")
             try:
-                d = json.loads(self.rfile.read(int(self.headers.get("Content-Length", 0))))
-                i = int(d["i"])
-                ann.annotate(i, (float(d["x"]), float(d["y"])))
-            except (ValueError, KeyError, IndexError, DataError) as exc:
-                return self._send(400, json.dumps({"error": str(exc)}).encode(), "application/json")
-            nxt = next(
-                (k for k in range(i + 1, len(ann.frames)) if not ann.done(k)), len(ann.frames)
-            )
-            self._send(
-                200,
-                json.dumps({"saved": ann.part_path(i).name, "next": nxt}).encode(),
-                "application/json",
-            )
+                if not self._trusted():
+                    return None
+                if self.path != "/annotate":
+                    return self._error(404, "not found")
+                d = self._body()
+                if d is None:
+                    return None
+                for k in ("x", "y"):
+                    if isinstance(d[k], bool) or not isinstance(d[k], int | float):
+                        return self._error(400, f"{k}={d[k]!r} must be a number (pixels).")
+                try:
+                    i = ann.index(d["i"])
+                    ann.annotate(i, (d["x"], d["y"]))
+                except (ConfigError, DataError) as exc:
+                    return self._error(400, " ".join(str(exc).split()))
+                nxt = next(
+                    (k for k in range(i + 1, len(ann.frames)) if not ann.done(k)),
+                    len(ann.frames),
+                )
+                self._json(200, {"saved": ann.part_path(i).name, "next": nxt})
+            except Exception as exc:  # noqa: BLE001 - a bad request never kills the page
+                log.exception("annotate: POST %s failed", self.path)
+                self._error(500, f"{type(exc).__name__}: {exc}")
 
     return ThreadingHTTPServer((host, port), Handler)
+
+
+def _no_constant(name: str) -> float:
+    """JSON NaN / Infinity are not numbers a click can give."""
+    raise ValueError(f"{name} is not allowed")
 
 
 def run(cfg: DictConfig, out: Path) -> dict:
@@ -168,26 +275,35 @@ def run(cfg: DictConfig, out: Path) -> dict:
     fp, pf = a.get("front_point"), a.get("points_file")
     if fp is not None or pf:
         if pf:
-            table = pd.read_csv(pf)
+            try:
+                table = pd.read_csv(pf)
+            except (OSError, ValueError) as exc:  # missing, empty or not a CSV
+                raise DataError(
+                    f"annotate.points_file {pf} cannot be read as a CSV with image,x,y rows ({exc})."
+                ) from exc
             missing = {"image", "x", "y"} - set(table.columns)
             if missing:
                 raise DataError(
                     f"points file {pf} lacks the columns {sorted(missing)} (needs image,x,y)."
                 )
             points = {Path(str(r.image)).stem: (float(r.x), float(r.y)) for r in table.itertuples()}
-        else:
-            if len(fp) != 2:
-                raise ConfigError(f"annotate.front_point={fp!r} must be [x, y] in pixels.")
+        else:  # (a list of two finite numbers: nser.core.schema; inside each frame: below)
             points = None
-        written = 0
+        todo = []  # every point checked before any part map is written
         for i, f in enumerate(ann.frames):
             if ann.done(i):
                 continue
             xy = tuple(fp) if points is None else points.get(f.stem)
             if xy is None:
                 continue
+            try:
+                todo.append((i, ann.front_point(i, xy)))
+            except ConfigError as exc:
+                key = "annotate.front_point" if points is None else f"annotate.points_file {pf}"
+                raise ConfigError(f"{key}: {exc}") from exc
+        for i, xy in todo:
             ann.annotate(i, xy)
-            written += 1
+        written = len(todo)
         return {
             "mode": "batch",
             "frames": len(ann.frames),

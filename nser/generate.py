@@ -18,15 +18,23 @@ from typing import Any
 import numpy as np
 from omegaconf import DictConfig
 
-from nser.core.errors import ConfigError, DataError, check_choice, check_range
+from nser.core.errors import ConfigError
 from nser.core.io import atomic_dir, remove_stale_temporaries
 from nser.core.job import cli, parallel, to_container
-from nser.data.runs import RunWriter, check_run, spec_hash, write_dataset_yaml
+from nser.core.resume import config_key, identify_files
+from nser.data.runs import (
+    RUN_FORMAT_VERSION,
+    DamagedRunError,
+    RunWriter,
+    check_run,
+    spec_hash,
+    write_dataset_yaml,
+)
 from nser.flight.disturbance import CommandDisturbance, DisturbanceConfig
 from nser.sim.drone import DroneParams, DroneState, KinematicDrone
 from nser.sim.textures import CARPET_STYLES
-from nser.sim.trajectories import TRAJECTORIES, follow, make_waypoints, reached
-from nser.sim.twin import GIMBAL_RANGE_DEG, QUALITIES, Twin, check_scene
+from nser.sim.trajectories import follow, make_waypoints, reached
+from nser.sim.twin import Twin, check_scene
 
 log = logging.getLogger(__name__)
 
@@ -41,9 +49,7 @@ def teacher_specs(g: Mapping, t: Mapping) -> list[dict]:
     specs = []
     n, n_val = int(t["runs_per_pose"]), int(t.get("val_runs_per_pose", 0))
     dist = DisturbanceConfig.from_config(t.get("disturbance"))
-    every = t.get("record_every", 1)
-    if not (isinstance(every, int) and not isinstance(every, bool) and every >= 1):
-        raise ConfigError(f"generate.teacher.record_every={every!r} must be an integer >= 1.")
+    every = int(t.get("record_every", 1))  # (types and ranges: nser.core.schema, at job start)
     for pose in t["poses"]:
         for k in range(n):
             spec = {
@@ -112,21 +118,20 @@ def run_specs(g: Mapping, sim: Mapping | None = None) -> list[dict]:
     return specs
 
 
-def validate(cfg: DictConfig) -> None:
-    # the user's files (target mesh, floor/wall images, calibration) before anything is written
-    check_scene(to_container(cfg.sim), to_container(cfg.camera))
-    g = cfg.generate
-    for key in ("train_runs", "val_runs", "frames_per_run", "record_every", "workers"):
-        if int(g[key]) < (1 if key in ("frames_per_run", "record_every", "workers") else 0):
-            raise ConfigError(f"generate.{key}={g[key]!r} must be a positive integer.")
-    for gd in list(g.gimbals) + [g.val_gimbal]:
-        check_range("generate.gimbals", float(gd), *GIMBAL_RANGE_DEG)
-    for q in g.qualities:
-        check_choice("generate.qualities", q, QUALITIES)
-    check_choice("generate.trajectory", g.trajectory, TRAJECTORIES)
-    check_choice("generate.image_format", g.image_format, ("jpg", "png"))
-    check_choice("generate.table_format", g.table_format, ("csv", "parquet"))
-    check_choice("sim.carpet.style", cfg.sim.carpet.style, CARPET_STYLES)
+def config_material(jobcfg: Mapping[str, Any], teacher: bool, jpeg_quality: int) -> dict:
+    """What shapes a run's frames beyond its spec: the sim, camera and drone (and for teacher
+    flights the controller, perception and flight loop; files by content), the jpeg quality and
+    the run format. A run folder made with other values is stale (never mixed in)."""
+    groups = ("sim", "camera", "drone") + (
+        ("controller", "perception", "flight") if teacher else ()
+    )
+    return identify_files(
+        {
+            **{g: jobcfg.get(g) for g in groups},
+            "jpeg_quality": int(jpeg_quality),
+            "run_format": RUN_FORMAT_VERSION,
+        }
+    )
 
 
 _TWINS: dict[tuple, Twin] = {}
@@ -261,8 +266,11 @@ def _teacher_flight(spec: dict, twin: Twin, cfg: dict, writer: RunWriter) -> dic
     }
 
 
-def generate_run(spec: dict, cfg: dict, runs_dir: str, jpeg_quality: int) -> dict:
-    """Fly and record one run into ``runs_dir/<name>`` atomically; returns its statistics."""
+def generate_run(
+    spec: dict, cfg: dict, runs_dir: str, jpeg_quality: int, material: dict | None = None
+) -> dict:
+    """Fly and record one run into ``runs_dir/<name>`` atomically; returns its statistics
+    (``material``: :func:`config_material`, recorded in the run's meta for resuming)."""
     t0 = time.perf_counter()
     rng = np.random.default_rng(spec["seed"])
     carpet = None
@@ -285,6 +293,11 @@ def generate_run(spec: dict, cfg: dict, runs_dir: str, jpeg_quality: int) -> dic
                 "kind": spec["kind"],
                 "spec": spec,
                 "spec_hash": spec_hash(spec),
+                **(
+                    {"config": material, "config_hash": config_key(material)}
+                    if material is not None
+                    else {}
+                ),
                 "intrinsics": twin.intr.to_dict(),
                 "K": twin.intr.K,
                 "gimbal_deg": spec["gimbal_deg"],
@@ -313,35 +326,38 @@ def _check_writable(root: Path) -> None:
 
 
 def run(cfg: DictConfig, out: Path) -> dict:
-    validate(cfg)
-    g = cfg.generate
+    g = cfg.generate  # (checked by nser.core.schema before the job starts)
+    teacher = cfg.get("controller") is not None
+    specs = teacher_specs(g, g.teacher) if teacher else run_specs(g, cfg.sim)
+    if not specs:
+        raise ConfigError(
+            "generate.train_runs and generate.val_runs are both 0: nothing to generate."
+        )
+    # the user's files (target mesh, floor/wall images, calibration) before anything is written
+    check_scene(to_container(cfg.sim), to_container(cfg.camera))
     _check_writable(out)
     runs_dir = out / "runs"
     runs_dir.mkdir(exist_ok=True)
     if stale := remove_stale_temporaries(runs_dir):
         log.info("removed %d unfinished run folder(s) of an interrupted job", stale)
-    teacher = cfg.get("controller") is not None
-    if teacher:
-        unknown = [p for p in g.teacher.poses if p not in cfg.sim.poses]
-        if unknown:
-            raise ConfigError(
-                f"generate.teacher.poses has unknown poses {unknown}; known poses: {', '.join(cfg.sim.poses)}."
-            )
-        for gd in g.teacher.gimbals:
-            check_range("generate.teacher.gimbals", float(gd), *GIMBAL_RANGE_DEG)
-    specs = teacher_specs(g, g.teacher) if teacher else run_specs(g, cfg.sim)
-    todo, skipped = [], []
-    for spec in specs:
-        d = runs_dir / spec["name"]
-        if d.exists():
-            check_run(d, spec_hash(spec))  # raises a clear DataError when damaged or stale
-            skipped.append(spec["name"])
-        else:
-            todo.append(spec)
     jobcfg = {
         k: to_container(cfg[k]) if cfg.get(k) is not None else None
         for k in ("sim", "camera", "drone", "controller", "perception", "flight")
     }
+    material = config_material(jobcfg, teacher, int(g.jpeg_quality))
+    todo, skipped = [], []
+    for spec in specs:
+        d = runs_dir / spec["name"]
+        if d.exists():
+            try:
+                check_run(d, spec_hash(spec), material)  # a stale run is refused (StaleRunError)
+            except DamagedRunError as exc:
+                log.warning("regenerating a damaged run: %s", " ".join(str(exc).split()))
+                todo.append(spec)
+                continue
+            skipped.append(spec["name"])
+        else:
+            todo.append(spec)
     stats: list[dict] = []
     t0 = time.perf_counter()
     total = len(todo)
@@ -365,7 +381,9 @@ def run(cfg: DictConfig, out: Path) -> dict:
         workers = min(int(g.workers), max(1, len(todo)))
         if workers <= 1:
             for spec in todo:
-                stats.append(generate_run(spec, jobcfg, str(runs_dir), int(g.jpeg_quality)))
+                stats.append(
+                    generate_run(spec, jobcfg, str(runs_dir), int(g.jpeg_quality), material)
+                )
                 bar.advance(task)
         elif todo:
 
@@ -375,7 +393,7 @@ def run(cfg: DictConfig, out: Path) -> dict:
 
             parallel(
                 generate_run,
-                [(s, jobcfg, str(runs_dir), int(g.jpeg_quality)) for s in todo],
+                [(s, jobcfg, str(runs_dir), int(g.jpeg_quality), material) for s in todo],
                 workers,
                 collect,
             )
@@ -383,19 +401,15 @@ def run(cfg: DictConfig, out: Path) -> dict:
     train = [runs_dir / s["name"] for s in specs if s["split"] == "train"]
     val = [runs_dir / s["name"] for s in specs if s["split"] == "val"]
     ds = write_dataset_yaml(out, train, val)
-    for s in specs:  # everything listed must be complete now
-        check_run(runs_dir / s["name"], spec_hash(s))
+    # everything listed must be complete now
+    metas = [check_run(runs_dir / s["name"], spec_hash(s), material) for s in specs]
     frames = sum(st["frames"] for st in stats)
-    if not specs:
-        raise DataError(
-            "generate.train_runs and generate.val_runs are both 0: nothing to generate."
-        )
     return {
         "runs": len(specs),
         "generated": len(todo),
         "skipped": len(skipped),
         "frames_generated": frames,
-        "frames_total": sum(check_run(runs_dir / s["name"])["n_frames"] for s in specs),
+        "frames_total": sum(int(m["n_frames"]) for m in metas),
         "kind": "teacher" if teacher else "perception",
         "wall_s": round(wall, 2),
         "frames_per_s": round(frames / wall, 2) if wall > 0 and frames else None,

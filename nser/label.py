@@ -21,8 +21,9 @@ import pandas as pd
 from omegaconf import DictConfig
 
 from nser.core.errors import ConfigError, DataError
-from nser.core.io import atomic_write_text, write_json
+from nser.core.io import atomic_write_text, read_json, write_json
 from nser.core.job import cli, to_container
+from nser.core.resume import check_folder, file_sha1, identify_files
 from nser.data.runs import check_run, read_table
 from nser.flight.controllers import TeacherController, build_perception
 from nser.flight.goal import capture_goal, load_goal
@@ -95,8 +96,31 @@ class _Goals:
         return self.cache[key]
 
 
-def label_run(run: Path, c: dict, goals: _Goals) -> pd.DataFrame:
-    meta = check_run(run)
+def label_material(c: dict) -> dict:
+    """What a label folder's tables depend on: the teacher (controller, perception, flight), the
+    goal (its file by content, or the twin it is captured in), camera, drone and the source."""
+    src = c["label"]["source"]
+    sources = [src] if isinstance(src, str) else list(src)
+    return identify_files(
+        {
+            **{g: c.get(g) for g in ("controller", "perception", "flight", "goal")},
+            **{g: c.get(g) for g in ("sim", "camera", "drone")},
+            "source": [str(Path(s).resolve()) for s in sources],
+        }
+    )
+
+
+def run_identity(run: Path, meta: dict) -> dict:
+    """What identifies a source run's content: its folder, its meta (by content) and frames."""
+    return {
+        "path": str(run.resolve()),
+        "meta_sha1": file_sha1(run / "meta.json"),
+        "n_frames": int(meta["n_frames"]),
+    }
+
+
+def label_run(run: Path, c: dict, goals: _Goals, meta: dict | None = None) -> pd.DataFrame:
+    meta = meta if meta is not None else check_run(run)
     it = meta.get("intrinsics")
     if not it:
         raise DataError(
@@ -158,27 +182,42 @@ def run(cfg: DictConfig, out: Path) -> dict:
             "label.source is not set: give a dataset root or run folder(s) (label.source=DIR or label.source=[A,B])."
         )
     runs = find_runs([src] if isinstance(src, str) else list(src))
-    goals = _Goals(c, c["perception"])
+    metas = [check_run(r) for r in runs]  # content first: a damaged source run is refused
     per_run = out / "runs"
+    check_folder(
+        out,
+        "label",
+        label_material(c),
+        has_results=(out / "labels.csv").is_file() or any(per_run.glob("*.csv")),
+        hint="Write to another folder (label.name=NEW or hydra.run.dir=DIR) or delete this one.",
+    )
+    goals = _Goals(c, c["perception"])
     per_run.mkdir(parents=True, exist_ok=True)
     tables, skipped = [], 0
     from rich.progress import Progress
 
     with Progress(disable=not c["label"]["progress"]) as bar:
         task = bar.add_task(f"label {len(runs)} runs ({c['perception']['name']})", total=len(runs))
-        for r in runs:
-            f = per_run / f"{r.name}.csv"
-            if f.is_file():
+        for r, meta in zip(runs, metas, strict=True):
+            f, done = per_run / f"{r.name}.csv", per_run / f"{r.name}.json"
+            ident = run_identity(r, meta)
+            old = read_json(done) if done.is_file() and f.is_file() else None
+            if old is not None and old.get("source") == ident:
                 df = pd.read_csv(f)
                 skipped += 1
             else:
-                df = label_run(r, c, goals)
+                if old is not None:
+                    log.warning(
+                        "source run %s changed since it was labelled: labelling it again", r
+                    )
+                df = label_run(r, c, goals, meta)
                 atomic_write_text(f, df.to_csv(index=False))
+                write_json(done, {"source": ident})  # last: marks the run's labels done
             tables.append(df)
             bar.advance(task)
     labels = pd.concat(tables, ignore_index=True) if tables else pd.DataFrame()
     atomic_write_text(out / "labels.csv", labels.to_csv(index=False))
-    frames = sum(int(check_run(r)["n_frames"]) for r in runs)
+    frames = sum(int(m["n_frames"]) for m in metas)
     b = bounds_table(labels)
     write_json(out / "bounds.json", {"bounds": b, "frames_labelled": len(labels)})
     atomic_write_text(

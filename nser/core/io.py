@@ -79,7 +79,7 @@ def read_json(path: str | os.PathLike) -> Any:
         raise DataError(f"{path} does not exist.")
     try:
         return json.loads(path.read_text())
-    except json.JSONDecodeError as exc:
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
         raise DataError(f"{path} is not valid JSON ({exc}); delete it or regenerate it.") from exc
 
 

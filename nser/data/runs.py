@@ -78,40 +78,126 @@ def write_table(df: pd.DataFrame, run_dir: Path, fmt: str) -> Path:
     return path
 
 
+class DamagedRunError(DataError):
+    """A run folder whose content is incomplete or unreadable (regenerate it, or it is refused)."""
+
+
+class StaleRunError(DataError):
+    """A run folder made with another specification or configuration (never mixed in)."""
+
+
 def read_table(run_dir: Path) -> pd.DataFrame:
     for name, reader in (("frames.parquet", pd.read_parquet), ("frames.csv", pd.read_csv)):
-        if (run_dir / name).is_file():
-            return reader(run_dir / name)
+        path = run_dir / name
+        if path.is_file():
+            try:
+                return reader(path)
+            except (pd.errors.EmptyDataError, pd.errors.ParserError, OSError, ValueError) as exc:
+                raise DamagedRunError(
+                    f"{path} cannot be read ({type(exc).__name__}: {' '.join(str(exc).split())}); "
+                    "the run is damaged. Delete the run folder and re-run to regenerate it."
+                ) from exc
     raise DataError(f"{run_dir} has no frames.csv or frames.parquet; it is not a run folder.")
 
 
-def check_run(run_dir: Path, expected_hash: str | None = None) -> dict:
-    """Validate a complete run folder; return its meta. Raise DataError naming what is wrong."""
+# (magic at the start, a marker that must be in the last bytes): a cheap "does it decode" check
+_SIGNATURES = {
+    "jpg": (b"\xff\xd8\xff", b"\xff\xd9"),
+    "png": (b"\x89PNG\r\n\x1a\n", b"IEND"),
+}
+
+
+def file_problem(path: Path) -> str | None:
+    """Why ``path`` is not a whole image (missing, empty, wrong header, cut short), or None.
+
+    Reads the first and last bytes only, so checking every frame of a run stays cheap."""
+    kind = path.suffix.lower().lstrip(".").replace("jpeg", "jpg")
+    try:
+        size = path.stat().st_size
+    except OSError:
+        return "is missing"
+    if kind == "txt":
+        return None  # a YOLO label is empty when no car is in view
+    if size == 0:
+        return "is empty"
+    if kind not in _SIGNATURES:
+        return None
+    head, tail_marker = _SIGNATURES[kind]
+    with path.open("rb") as fh:
+        start = fh.read(len(head))
+        fh.seek(max(0, size - 64))
+        tail = fh.read()
+    if start != head:
+        return f"is not a {kind} file (bad header)"
+    if tail_marker not in tail:
+        return f"is cut short (no {kind} end marker)"
+    return None
+
+
+def check_run(
+    run_dir: Path,
+    expected_hash: str | None = None,
+    expected_config: Mapping | None = None,
+) -> dict:
+    """Validate a complete run folder and its content; return its meta.
+
+    Complete means: ``meta.json`` says complete; the frame table has the ``n_frames`` rows the
+    meta says, numbered 0..n-1; every file of those frames exists and is a whole image (size,
+    header and end marker). ``expected_hash`` (the spec's) and ``expected_config`` (the job's
+    configuration that shapes the frames, :func:`config_material`) must match what made the run.
+    Raises :class:`StaleRunError` or :class:`DamagedRunError` naming what is wrong."""
+    from nser.core.resume import config_key, describe_changes
+
     what = f"run folder {run_dir}"
+    fix = "Delete the folder and re-run to regenerate it."
     meta_path = run_dir / "meta.json"
     if not meta_path.is_file():
-        raise DataError(
-            f"{what} has no meta.json, so it is damaged (runs are written atomically, something else changed it). Delete the folder and re-run to regenerate it."
+        raise DamagedRunError(
+            f"{what} has no meta.json, so it is damaged (runs are written atomically, something else changed it). {fix}"
         )
-    meta = read_json(meta_path)
-    if not meta.get("complete"):
-        raise DataError(
-            f"{what} is not marked complete in meta.json. Delete the folder and re-run."
-        )
+    try:
+        meta = read_json(meta_path)
+    except DataError as exc:
+        raise DamagedRunError(f"{what}: {exc}") from exc
+    if not isinstance(meta, dict) or not meta.get("complete"):
+        raise DamagedRunError(f"{what} is not marked complete in meta.json. {fix}")
+    elsewhere = (
+        "Write to another folder (e.g. generate.name=NEW or hydra.run.dir=DIR) or delete this one."
+    )
     if expected_hash is not None and meta.get("spec_hash") != expected_hash:
-        raise DataError(
-            f"{what} was generated with another configuration (spec_hash {meta.get('spec_hash')} != {expected_hash}). "
-            "Write to another folder (e.g. generate.name=NEW or hydra.run.dir=DIR) or delete this one."
+        raise StaleRunError(
+            f"{what} was generated with another configuration (spec_hash {meta.get('spec_hash')} != {expected_hash}). {elsewhere}"
         )
-    n = int(meta.get("n_frames", -1))
+    if expected_config is not None and meta.get("config_hash") != config_key(expected_config):
+        changes = (
+            describe_changes(meta["config"], expected_config)
+            if isinstance(meta.get("config"), dict)
+            else "it records no camera/sim/drone configuration: made by an older version"
+        )
+        raise StaleRunError(
+            f"{what} was generated with another configuration ({changes}); its frames are not mixed with new ones. {elsewhere}"
+        )
+    try:
+        n = int(meta.get("n_frames", -1))
+    except (TypeError, ValueError):
+        n = -1
+    if n < 0:
+        raise DamagedRunError(f"{what}: meta.json has no valid n_frames. {fix}")
+    table = read_table(run_dir)
+    name = "frames.parquet" if (run_dir / "frames.parquet").is_file() else "frames.csv"
+    frames = table["frame"].tolist() if "frame" in table.columns else None
+    if len(table) != n or frames != list(range(n)):
+        raise DamagedRunError(
+            f"{what}: its {name} has {len(table)} rows but meta.json says {n} frames (numbered 0..{n - 1}); it is damaged. {fix}"
+        )
     ext = meta.get("image_format", "jpg")
     subs = (("images", ext), ("masks", "png"), ("parts", "png"), ("labels", "txt"))
     for sub, suffix in subs if meta.get("ground_truth", True) else subs[:1]:
-        files = list((run_dir / sub).glob(f"*.{suffix}"))
-        if len(files) != n:
-            raise DataError(
-                f"{what} should hold {n} {sub}/*.{suffix} files but holds {len(files)}; it is damaged. Delete the folder and re-run."
-            )
+        for i in range(n):
+            path = run_dir / sub / f"{frame_name(i)}.{suffix}"
+            problem = file_problem(path)
+            if problem:
+                raise DamagedRunError(f"{what}: {sub}/{path.name} {problem}; it is damaged. {fix}")
     return meta
 
 

@@ -32,13 +32,47 @@ def save_goal(path: Path, points: np.ndarray, intr: Intrinsics, **info) -> Path:
 
 
 def load_goal(path: str | Path, intr: Intrinsics) -> np.ndarray:
-    """Goal keypoints (4, 2) from JSON, rescaled if stored at another resolution."""
+    """Goal keypoints (4, 2) from JSON, rescaled if stored at another resolution of the same
+    aspect; refused (DataError naming the file) when not 4 finite, distinct points in the image."""
     doc = read_json(path)
-    pts = np.asarray(doc.get("points") if isinstance(doc, dict) else doc, dtype=float)
+    redo = "Re-capture it with python -m nser.fly fly.capture_only=true."
+    raw = doc.get("points") if isinstance(doc, dict) else doc
+    try:
+        pts = np.asarray(raw, dtype=float)
+    except (TypeError, ValueError):
+        pts = np.full((0,), np.nan)
     if pts.shape != (4, 2) or not np.all(np.isfinite(pts)):
         raise DataError(
-            f"goal file {path}: 'points' must be 4 finite [u, v] pairs (shape (4, 2)), got shape {pts.shape}. Re-capture it with python -m nser.fly goal.capture_only=true."
+            f"goal file {path}: 'points' must be 4 finite [u, v] pairs (shape (4, 2)), got {str(raw)[:80]}. {redo}"
         )
-    if isinstance(doc, dict) and "width" in doc and int(doc["width"]) != intr.width:
-        pts = pts * (intr.width / float(doc["width"]))
+    if isinstance(doc, dict) and ("width" in doc or "height" in doc):
+        w, h = (
+            doc.get("width"),
+            doc.get("height", intr.height * (doc.get("width") or 0) / intr.width),
+        )
+        if not all(
+            isinstance(v, int | float) and not isinstance(v, bool) and v > 0 for v in (w, h)
+        ):
+            raise DataError(
+                f"goal file {path}: width and height must be positive pixel counts, got {w!r} × {h!r}. {redo}"
+            )
+        if abs(h * intr.width / w - intr.height) > 1.0:
+            raise DataError(
+                f"goal file {path} was captured at {w:g}×{h:g}, another aspect than the camera's "
+                f"{intr.width}×{intr.height}; its points cannot be rescaled. {redo}"
+            )
+        pts = pts * (intr.width / float(w))
+    if not (
+        np.all(pts >= -1.0)
+        and np.all(pts[:, 0] <= intr.width + 1)
+        and np.all(pts[:, 1] <= intr.height + 1)
+    ):
+        raise DataError(
+            f"goal file {path}: points {pts.round(1).tolist()} lie outside the {intr.width}×{intr.height} image. {redo}"
+        )
+    gaps = np.linalg.norm(pts[:, None] - pts[None], axis=-1)[np.triu_indices(4, 1)]
+    if gaps.min() < 0.5:
+        raise DataError(
+            f"goal file {path}: points {pts.round(1).tolist()} are not 4 distinct keypoints. {redo}"
+        )
     return pts
