@@ -1,0 +1,200 @@
+"""``python -m nser.render_heldout``: held-out frames of the twin's scene rendered by Blender Cycles.
+
+Training only ever sees frames that pybullet and the twin's room renderer made. This job renders
+the same scene description (the twin's car, room, ceiling light and camera, from the ``sim`` and
+``camera`` groups) with a different engine, path-traced, with a carpet no twin generator makes,
+from drone poses of the flight envelope (approach paths from the 8 start poses to the goal, at
+the flight altitude and gimbal). Ground truth comes from Blender's own passes: the car mask from
+the object index, the front/back part map from the depth. The frames are written as one run
+folder of the project's format (``<dir>/runs/<name>``, ``source: blender`` in its meta) for the
+perception evaluation. Needs Blender's ``bpy`` (docs/second_renderer.md); an interrupted job
+resumes from the frames already rendered.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from omegaconf import DictConfig
+
+from nser.core.errors import ConfigError, check_choice, check_range
+from nser.core.io import atomic_dir, write_json
+from nser.core.job import cli, to_container
+from nser.data.runs import RunWriter, check_run, spec_hash
+from nser.render.blender import CARPETS, Camera, render, scene_description, worker_command
+from nser.render.geometry import envelope_views
+from nser.sim.twin import GIMBAL_RANGE_DEG, QUALITIES, Twin
+
+log = logging.getLogger(__name__)
+
+RENDERER = "blender-cycles"
+
+
+def validate(r: DictConfig) -> None:
+    for key in ("frames", "paths", "samples"):
+        v = r[key]
+        if not (isinstance(v, int) and not isinstance(v, bool) and v >= 1):
+            raise ConfigError(f"render_heldout.{key}={v!r} must be an integer >= 1.")
+    check_range("render_heldout.gimbal_deg", float(r.gimbal_deg), *GIMBAL_RANGE_DEG)
+    check_choice("render_heldout.quality", r.quality, QUALITIES)
+    check_choice("render_heldout.carpet", r.carpet, CARPETS)
+    check_choice("render_heldout.image_format", r.image_format, ("jpg", "png"))
+    if float(r.altitude_std) < 0:
+        raise ConfigError(f"render_heldout.altitude_std={r.altitude_std!r} must be >= 0.")
+
+
+def _row(i: int, pose: tuple, cam: Camera, car: dict, gimbal: float) -> dict[str, Any]:
+    return {
+        "t": round(i / 15.0, 4),
+        "drone_x": pose[0],
+        "drone_y": pose[1],
+        "drone_z": pose[2],
+        "drone_yaw": pose[3],
+        "cam_x": cam.cam_pos[0],
+        "cam_y": cam.cam_pos[1],
+        "cam_z": cam.cam_pos[2],
+        "car_x": car["x"],
+        "car_y": car["y"],
+        "car_yaw": car["yaw"],
+        "gimbal_deg": gimbal,
+    }
+
+
+def run(cfg: DictConfig, out: Path) -> dict:
+    r = cfg.render_heldout
+    validate(r)
+    sim, camera = to_container(cfg.sim), to_container(cfg.camera)
+    altitude = float(r.altitude if r.altitude is not None else cfg.drone.altitude)
+    starts = [
+        (float(p["x"]), float(p["y"]), math.radians(float(p["yaw_deg"])))
+        for p in sim["poses"].values()
+    ]
+    g = sim["goal"]
+    goal = (float(g["x"]), float(g["y"]), math.radians(float(g["yaw_deg"])))
+    settings = {
+        k: to_container(r)[k]
+        for k in (
+            "samples",
+            "denoise",
+            "threads",
+            "seed",
+            "max_bounces",
+            "view_transform",
+            "exposure",
+        )
+    }
+    look = {
+        k: to_container(r)[k]
+        for k in (
+            "carpet",
+            "carpet_colors",
+            "light_power_w",
+            "light_size_m",
+            "sky_strength",
+            "sky_color",
+        )
+    }
+    spec = {
+        "renderer": RENDERER,
+        "frames": int(r.frames),
+        "paths": int(r.paths),
+        "seed": int(r.seed),
+        "gimbal_deg": float(r.gimbal_deg),
+        "altitude": altitude,
+        "altitude_std": float(r.altitude_std),
+        "quality": str(r.quality),
+        "image_format": str(r.image_format),
+        "settings": settings,
+        "look": look,
+        "sim": sim,
+        "camera": camera,
+    }
+    final = out / "runs" / str(r.name)
+    if final.exists():
+        meta = check_run(final, spec_hash(spec))  # a clear DataError when damaged or stale
+        log.info("%s is complete; nothing to render", final)
+        return {"run_dir": str(final), "frames": meta["n_frames"], "rendered": 0}
+    cmd = worker_command(r.python)  # fail early with the install hint
+    t0 = time.perf_counter()
+    twin = Twin(sim, camera, quality=str(r.quality))
+    try:
+        twin.set_gimbal(float(r.gimbal_deg))
+        if twin.intr.lens is not None:
+            log.warning(
+                "camera lens distortion is not rendered: Blender frames are the ideal pinhole"
+            )
+        rng = np.random.default_rng(int(r.seed))
+        poses = envelope_views(
+            rng, int(r.frames), int(r.paths), starts, goal, altitude, float(r.altitude_std)
+        )
+        cams = [Camera(f"{i:06d}", twin.intr, *twin.camera_pose(*p)) for i, p in enumerate(poses)]
+        work = out / "blender"
+        scene = scene_description(twin, look, work)
+        settings = {**settings, "near": twin.near, "far": twin.far}
+        car = twin.car
+        with atomic_dir(final) as tmp:
+            writer = RunWriter(tmp, str(r.image_format), int(r.jpeg_quality))
+            frames = render(scene, cams, settings, work, car["yaw"], python=r.python)
+            for i, (pose, cam, fr) in enumerate(zip(poses, cams, frames, strict=True)):
+                writer.add(fr.rgb, fr.part, _row(i, pose, cam, car, float(r.gimbal_deg)))
+            wall = time.perf_counter() - t0
+            writer.finish(
+                {
+                    "name": str(r.name),
+                    "split": "heldout",
+                    "kind": "heldout",
+                    "source": "blender",
+                    "renderer": {
+                        "engine": RENDERER,
+                        "command": cmd,
+                        **settings,
+                        **look,
+                    },
+                    "spec": spec,
+                    "spec_hash": spec_hash(spec),
+                    "intrinsics": twin.intr.to_dict(),
+                    "K": twin.intr.K,
+                    "gimbal_deg": float(r.gimbal_deg),
+                    "quality": str(r.quality),
+                    "seed": int(r.seed),
+                    "altitude": altitude,
+                },
+                "csv",
+            )
+        n = len(writer.rows)
+    finally:
+        twin.close()
+    times = _frame_times(work / "frames")
+    stats = {
+        "run_dir": str(final),
+        "frames": n,
+        "rendered": len(times),
+        "wall_s": round(wall, 2),
+        "s_per_frame": round(float(np.mean(times)), 3) if times else None,
+        "car_frames": int(sum(1 for row in writer.rows if row.get("car_pixels", 0) > 0)),
+    }
+    write_json(out / "render_stats.json", stats)
+    return stats
+
+
+def _frame_times(frames_dir: Path) -> list[float]:
+    """Seconds per frame the worker printed (appended to ``worker.log`` by every render)."""
+    log_path = frames_dir.parent / "worker.log"
+    if not log_path.is_file():
+        return []
+    return [
+        float(ln.split()[2]) for ln in log_path.read_text().splitlines() if ln.startswith("frame ")
+    ]
+
+
+def main() -> Any:
+    return cli("render_heldout", run)
+
+
+if __name__ == "__main__":
+    main()
