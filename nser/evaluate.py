@@ -28,10 +28,10 @@ from omegaconf import DictConfig
 from nser.core.errors import ConfigError, DataError
 from nser.core.io import atomic_write_text, read_json, write_json
 from nser.core.job import cli, parallel, to_container
-from nser.core.resume import check_folder, identify_files
+from nser.core.resume import check_folder, config_key, identify_files
 from nser.core.schema import validate_config
 from nser.flight.goal import save_goal
-from nser.flight.latency import latency_summary
+from nser.flight.latency import suite_latency
 from nser.flight.loop import fly
 from nser.flight.session import Session, build_session
 from nser.report.metrics import error_source, log_metrics, metrics_document
@@ -41,14 +41,17 @@ from nser.sim.poses import run_seed
 
 log = logging.getLogger(__name__)
 
-_SESSION: Session | None = None
+_SESSION: tuple[str, Session] | None = None  # (the config's key, its session) in this process
 
 
 def _session(cfg: dict) -> Session:
     global _SESSION
-    if _SESSION is None:
-        _SESSION = build_session(cfg)
-    return _SESSION
+    key = config_key(cfg)
+    if _SESSION is None or _SESSION[0] != key:
+        if _SESSION is not None:
+            _SESSION[1].backend.close()
+        _SESSION = (key, build_session(cfg))
+    return _SESSION[1]
 
 
 def flight_name(pose: str, k: int) -> str:
@@ -76,7 +79,6 @@ def fly_one(cfg: dict, pose: str, k: int, flights_dir: str) -> dict:
         "error": res.error,
         "error_source": error_source(cfg["controller"]["name"], s.monitor),
         "dynamics": res.dynamics,  # the run's drone response and command latency (drawn per run)
-        "latency": latency_summary(df),  # the controller's time in the loop (wall clock)
         **log_metrics(csv, res.status, cfg["flight"]["termination"], s.backend.intr.width),
     }
     write_json(Path(flights_dir) / f"{name}.json", summary)  # last: marks the flight done
@@ -302,6 +304,7 @@ def run(cfg: DictConfig, out: Path) -> dict:
     )
     write_json(out / "metrics.json", doc)
     report(out, doc, c)
+    lat = write_latency(out / "latency.json", flights_dir, jobs)
     m = doc["mean"]
     log.info(
         "success %s (converged %s, ended on a rule %s), error %.1f px, IoU %.3f",
@@ -309,7 +312,34 @@ def run(cfg: DictConfig, out: Path) -> dict:
         m["error_px"] or float("nan"),
         m["iou"] or float("nan"),
     )
-    return {"metrics_json": str(out / "metrics.json"), "mean": m, "objective": m["error_px"]}
+    log.info(
+        "controller latency in the loop: median %.1f ms, p95 %.1f ms; command delay %.0f ms mean",
+        lat["ctrl_ms_median"],
+        lat["ctrl_ms_p95"],
+        lat["delay_ms_mean"],
+    )
+    return {
+        "metrics_json": str(out / "metrics.json"),
+        "mean": m,
+        "objective": m["error_px"],
+        "latency": lat,
+    }
+
+
+def write_latency(path: Path, flights_dir: Path, jobs: list[tuple[str, int]]) -> dict:
+    """``latency.json``: the controller's per-frame latency in the loop (wall clock, so apart
+    from the reproducible ``metrics.json``) over the suite's flight logs; returns its totals."""
+    logs: dict[str, list[pd.DataFrame]] = {}
+    for p, k in jobs:
+        f = flights_dir / f"{flight_name(p, k)}.csv"
+        try:
+            df = pd.read_csv(f, usecols=lambda c: c in ("ctrl_ms", "delay_ms"))
+        except pd.errors.EmptyDataError:  # a flight that logged no frame
+            continue
+        logs.setdefault(p, []).append(df)
+    doc = suite_latency(logs)
+    write_json(path, doc)
+    return doc["all"]
 
 
 def report(out: Path, doc: dict, c: dict) -> None:

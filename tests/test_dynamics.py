@@ -11,7 +11,7 @@ from test_flight import _resolve, job_config
 
 from nser.core.errors import ConfigError
 from nser.flight.backends import TwinBackend
-from nser.flight.latency import LatencyConfig, latency_summary
+from nser.flight.latency import LatencyConfig, latency_summary, suite_latency
 from nser.flight.loop import fly
 from nser.flight.session import build_session
 from nser.sim.drone import RANDOMIZABLE, DroneParams, draw_dynamics, params_from_config
@@ -219,7 +219,19 @@ def test_randomised_flight_is_reproducible_and_records_its_draws():
     assert 0.8 <= a.dynamics["gain"] <= 1.2 and "gain" in a.dynamics["randomized"]
     summary = latency_summary(da)
     assert summary["delay_ms_mean"] == pytest.approx(ms) and summary["ctrl_ms_p95"] > 0
+    assert summary["frames"] == len(da)
     assert a.status != "error", a.error
+
+
+def test_suite_latency_pools_the_frames_of_all_flights():
+    a = pd.DataFrame({"ctrl_ms": [1.0, 2.0, 3.0], "delay_ms": [0.0, 0.0, 0.0]})
+    b = pd.DataFrame({"ctrl_ms": [10.0, 20.0], "delay_ms": [150.0, 150.0]})
+    doc = suite_latency({"left": [a, b], "right": [b]})
+    assert doc["all"]["frames"] == 7 and doc["all"]["ctrl_ms_median"] == 10.0
+    assert doc["poses"]["left"]["ctrl_ms_median"] == 3.0
+    assert doc["poses"]["right"]["delay_ms_mean"] == 150.0
+    old = latency_summary(pd.DataFrame({"t": [0.0]}))  # a log from before latency was logged
+    assert old["frames"] == 0 and math.isnan(old["ctrl_ms_median"])
 
 
 def test_latency_changes_the_flight_and_none_logs_zero_delay():

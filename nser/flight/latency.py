@@ -15,7 +15,7 @@ not advance while the controller thinks, so a slow controller would look perfect
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -97,10 +97,11 @@ LATENCY_KEYS = ("ctrl_ms_median", "ctrl_ms_p95", "delay_ms_mean")
 
 
 def latency_summary(rows: Any) -> dict[str, float]:
-    """One flight's controller latency in the loop (median and 95th percentile of the per-frame
-    wall-clock ``ctrl_ms``) and the mean delay its commands got (``delay_ms``); NaN where the
-    log has no such column (flights logged before latency was recorded)."""
-    out = {}
+    """The controller's latency in the loop over the frames of ``rows`` (a flight log, or the
+    logs of a suite concatenated): median and 95th percentile of the per-frame wall-clock
+    ``ctrl_ms``, and the mean delay the commands got (``delay_ms``); NaN where the log has no
+    such column (flights logged before latency was recorded)."""
+    out: dict[str, Any] = {"frames": int(len(rows["ctrl_ms"])) if "ctrl_ms" in rows else 0}
     for key, col, stat in (
         ("ctrl_ms_median", "ctrl_ms", np.median),
         ("ctrl_ms_p95", "ctrl_ms", lambda v: np.percentile(v, 95)),
@@ -110,3 +111,20 @@ def latency_summary(rows: Any) -> dict[str, float]:
         v = v[np.isfinite(v)]
         out[key] = float(stat(v)) if v.size else math.nan
     return out
+
+
+def suite_latency(logs: Mapping[str, Sequence[Any]]) -> dict[str, Any]:
+    """:func:`latency_summary` over all frames of an evaluation and per pose (``logs``: pose →
+    its flights' logs, DataFrames). Wall-clock figures: kept out of ``metrics.json``, which is
+    a function of config and seed."""
+    import pandas as pd
+
+    def pooled(dfs: Sequence[Any]) -> dict[str, Any]:
+        cols = [df[[c for c in ("ctrl_ms", "delay_ms") if c in df]] for df in dfs]
+        return latency_summary(pd.concat(cols, ignore_index=True) if cols else pd.DataFrame())
+
+    return {
+        "clock": "wall (ctrl_ms: the controller's time per frame, measured; not reproducible)",
+        "all": pooled([df for dfs in logs.values() for df in dfs]),
+        "poses": {pose: pooled(dfs) for pose, dfs in logs.items()},
+    }
