@@ -138,8 +138,9 @@ _TWINS: dict[tuple, Twin] = {}
 
 
 def _twin(sim: dict, camera: dict, quality: str, carpet: tuple | None, distractors: int) -> Twin:
-    """One twin per (quality, carpet, distractors) in each worker (textures are built once)."""
-    key = (quality, carpet, distractors)
+    """One twin per (sim, camera, quality, carpet, distractors) in each worker (textures are
+    built once; a job run twice in one process with another sim or camera gets another twin)."""
+    key = (config_key({"sim": sim, "camera": camera}), quality, carpet, distractors)
     if key not in _TWINS:
         s = dict(sim)
         s["distractors"] = distractors
@@ -216,7 +217,11 @@ def _teacher_flight(spec: dict, twin: Twin, cfg: dict, writer: RunWriter) -> dic
 
     backend = TwinBackend(cfg["sim"], cfg["camera"], cfg["drone"], twin=twin)
     perception = build_perception(cfg["perception"], twin.intr)
-    key = (spec["gimbal_deg"], spec["quality"], cfg["perception"]["name"])
+    key = (
+        config_key({g: cfg[g] for g in ("sim", "camera", "drone", "perception")}),
+        spec["gimbal_deg"],
+        spec["quality"],
+    )
     if key not in _GOALS:
         _GOALS[key] = capture_goal(backend, perception, spec["gimbal_deg"])
     goal = _GOALS[key]

@@ -80,13 +80,17 @@ def test_rerun_resumes_and_skips_complete_runs(dataset, tmp_path):
     assert a == (copy / "runs" / "train_0001" / "frames.csv").read_text()
 
 
-def test_damaged_run_folder_is_a_clear_error(dataset, tmp_path):
+def test_damaged_run_folder_is_regenerated_and_said_in_the_log(dataset, tmp_path):
     copy = tmp_path / "ds"
     shutil.copytree(dataset, copy)
     (copy / "runs" / "train_0000" / "images" / "000003.jpg").unlink()
     res = run_job("generate", *SMALL, f"hydra.run.dir={copy}")
-    assert res.returncode == 2
-    assert "train_0000" in res.stderr and "damaged" in res.stderr and "Traceback" not in res.stderr
+    assert res.returncode == 0, res.stderr[-2000:]
+    log = res.stdout + res.stderr
+    assert "train_0000" in log and "damaged" in log and "Traceback" not in log
+    s = json.loads((copy / "summary.json").read_text())
+    assert s["generated"] == 1 and s["skipped"] == 3
+    assert (copy / "runs" / "train_0000" / "images" / "000003.jpg").is_file()
 
 
 def test_changed_configuration_is_not_mixed_into_old_runs(dataset, tmp_path):

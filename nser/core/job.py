@@ -382,12 +382,13 @@ def cli(name: str, run: Callable[[DictConfig, Path], dict], config_name: str | N
     return None
 
 
-def _die_with_parent() -> None:
-    """A worker ends when its parent dies (``kill -9`` included) instead of running on as an
-    orphan: ``PR_SET_PDEATHSIG`` on Linux, and a thread watching the parent's pid elsewhere."""
+def _die_with_parent(parent: int | None = None) -> None:
+    """A worker ends when its parent (pid ``parent``, given by the parent: a worker still starting
+    when its parent died is already an orphan) dies, ``kill -9`` included, instead of running on:
+    ``PR_SET_PDEATHSIG`` on Linux, and a thread watching the parent's pid everywhere."""
     import threading
 
-    parent = os.getppid()
+    parent = parent or os.getppid()
     if sys.platform.startswith("linux"):
         try:
             import ctypes
@@ -406,12 +407,12 @@ def _die_with_parent() -> None:
     threading.Thread(target=watch, name="nser-parent-watch", daemon=True).start()
 
 
-def init_worker(threads: int) -> None:
+def init_worker(threads: int, parent: int | None = None) -> None:
     """Worker-process initialiser: share the cores (torch/OpenMP threads) instead of oversubscribing;
     leave Ctrl-C to the parent (it stops the pool: one message, no traceback per worker); end
     with the parent."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    _die_with_parent()
+    _die_with_parent(parent)
     os.environ["OMP_NUM_THREADS"] = str(threads)
     try:
         import torch
@@ -440,7 +441,7 @@ def parallel(
         workers,
         mp_context=get_context("spawn"),
         initializer=init_worker,
-        initargs=(worker_threads(workers),),
+        initargs=(worker_threads(workers), os.getpid()),
     )
     try:
         futs = {pool.submit(fn, *t): t for t in tasks}

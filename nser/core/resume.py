@@ -61,6 +61,9 @@ def config_key(material: Any) -> str:
 
 def _short(v: Any) -> str:
     text = json.dumps(v, default=str) if not isinstance(v, str) else v
+    if "@sha1:" in text and len(text) > 60:  # a file by content: the end of its path, short hash
+        path, digest = text.rsplit("@sha1:", 1)
+        return f"...{path[-40:]}@sha1:{digest[:8]}"
     return text if len(text) <= 60 else text[:57] + "..."
 
 
