@@ -33,6 +33,8 @@ render_heldout:
   exposure: 0.0
   image_format: jpg
   jpeg_quality: 95
+  compare_twin: true       # the twin renders the same poses: GT agreement (twin_agreement.json) and
+  sheet_frames: 3          #   a picture of this many frames side by side (twin_vs_blender.png)
 
 hydra:
   run:

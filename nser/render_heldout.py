@@ -27,6 +27,7 @@ from nser.core.io import atomic_dir, write_json
 from nser.core.job import cli, to_container
 from nser.data.runs import RunWriter, check_run, spec_hash
 from nser.render.blender import CARPETS, Camera, render, scene_description, worker_command
+from nser.render.compare import twin_agreement, write_png
 from nser.render.geometry import envelope_views
 from nser.sim.twin import GIMBAL_RANGE_DEG, QUALITIES, Twin
 
@@ -115,64 +116,84 @@ def run(cfg: DictConfig, out: Path) -> dict:
         "camera": camera,
     }
     final = out / "runs" / str(r.name)
-    if final.exists():
-        meta = check_run(final, spec_hash(spec))  # a clear DataError when damaged or stale
-        log.info("%s is complete; nothing to render", final)
-        return {"run_dir": str(final), "frames": meta["n_frames"], "rendered": 0}
-    cmd = worker_command(r.python)  # fail early with the install hint
-    t0 = time.perf_counter()
     twin = Twin(sim, camera, quality=str(r.quality))
     try:
         twin.set_gimbal(float(r.gimbal_deg))
-        if twin.intr.lens is not None:
-            log.warning(
-                "camera lens distortion is not rendered: Blender frames are the ideal pinhole"
+        if final.exists():
+            meta = check_run(final, spec_hash(spec))  # a clear DataError when damaged or stale
+            log.info("%s is complete; nothing to render", final)
+            stats = {"run_dir": str(final), "frames": meta["n_frames"], "rendered": 0}
+        else:
+            rng = np.random.default_rng(int(r.seed))
+            poses = envelope_views(
+                rng, int(r.frames), int(r.paths), starts, goal, altitude, float(r.altitude_std)
             )
-        rng = np.random.default_rng(int(r.seed))
-        poses = envelope_views(
-            rng, int(r.frames), int(r.paths), starts, goal, altitude, float(r.altitude_std)
-        )
-        cams = [Camera(f"{i:06d}", twin.intr, *twin.camera_pose(*p)) for i, p in enumerate(poses)]
-        work = out / "blender"
-        scene = scene_description(twin, look, work)
-        settings = {**settings, "near": twin.near, "far": twin.far}
-        car = twin.car
-        with atomic_dir(final) as tmp:
-            writer = RunWriter(tmp, str(r.image_format), int(r.jpeg_quality))
-            frames = render(scene, cams, settings, work, car["yaw"], python=r.python)
-            for i, (pose, cam, fr) in enumerate(zip(poses, cams, frames, strict=True)):
-                writer.add(fr.rgb, fr.part, _row(i, pose, cam, car, float(r.gimbal_deg)))
-            wall = time.perf_counter() - t0
-            writer.finish(
-                {
-                    "name": str(r.name),
-                    "split": "heldout",
-                    "kind": "heldout",
-                    "source": "blender",
-                    "renderer": {
-                        "engine": RENDERER,
-                        "command": cmd,
-                        **settings,
-                        **look,
-                    },
-                    "spec": spec,
-                    "spec_hash": spec_hash(spec),
-                    "intrinsics": twin.intr.to_dict(),
-                    "K": twin.intr.K,
-                    "gimbal_deg": float(r.gimbal_deg),
-                    "quality": str(r.quality),
-                    "seed": int(r.seed),
-                    "altitude": altitude,
-                },
-                "csv",
+            stats = _render_run(r, twin, poses, spec, settings, look, out, final)
+        if r.compare_twin and not (out / "twin_agreement.json").is_file():
+            summary, sheet = twin_agreement(twin, final, int(r.sheet_frames))
+            write_json(out / "twin_agreement.json", summary)
+            write_png(out / "twin_vs_blender.png", sheet)
+            log.info(
+                "Blender vs twin ground truth: mask IoU %.3f (min %.3f), part agreement %.3f",
+                summary["mask_iou"]["mean"] or 0.0,
+                summary["mask_iou"]["min"] or 0.0,
+                summary["part_agreement"]["mean"] or 0.0,
             )
-        n = len(writer.rows)
+            stats["twin_mask_iou"] = summary["mask_iou"]["mean"]
+            stats["twin_part_agreement"] = summary["part_agreement"]["mean"]
     finally:
         twin.close()
+    return stats
+
+
+def _render_run(
+    r: DictConfig,
+    twin: Twin,
+    poses: list[tuple[float, float, float, float]],
+    spec: dict,
+    settings: dict,
+    look: dict,
+    out: Path,
+    final: Path,
+) -> dict:
+    """Render ``poses`` with Blender and write the run folder ``final`` atomically."""
+    cmd = worker_command(r.python)  # fail early with the install hint
+    t0 = time.perf_counter()
+    if twin.intr.lens is not None:
+        log.warning("camera lens distortion is not rendered: Blender frames are the ideal pinhole")
+    cams = [Camera(f"{i:06d}", twin.intr, *twin.camera_pose(*p)) for i, p in enumerate(poses)]
+    work = out / "blender"
+    scene = scene_description(twin, look, work)
+    settings = {**settings, "near": twin.near, "far": twin.far}
+    car = twin.car
+    with atomic_dir(final) as tmp:
+        writer = RunWriter(tmp, str(r.image_format), int(r.jpeg_quality))
+        frames = render(scene, cams, settings, work, car["yaw"], python=r.python)
+        for i, (pose, cam, fr) in enumerate(zip(poses, cams, frames, strict=True)):
+            writer.add(fr.rgb, fr.part, _row(i, pose, cam, car, float(r.gimbal_deg)))
+        wall = time.perf_counter() - t0
+        writer.finish(
+            {
+                "name": str(r.name),
+                "split": "heldout",
+                "kind": "heldout",
+                "source": "blender",
+                "renderer": {"engine": RENDERER, "command": cmd, **settings, **look},
+                "spec": spec,
+                "spec_hash": spec_hash(spec),
+                "intrinsics": twin.intr.to_dict(),
+                "K": twin.intr.K,
+                "gimbal_deg": float(r.gimbal_deg),
+                "quality": str(r.quality),
+                "seed": int(r.seed),
+                "altitude": float(spec["altitude"]),
+            },
+            "csv",
+        )
     times = _frame_times(work / "frames")
     stats = {
         "run_dir": str(final),
-        "frames": n,
+        "frames": len(writer.rows),
         "rendered": len(times),
         "wall_s": round(wall, 2),
         "s_per_frame": round(float(np.mean(times)), 3) if times else None,

@@ -4,6 +4,7 @@ tiny renders whose own ground truth agrees with the twin's and a complete held-o
 
 from __future__ import annotations
 
+import json
 import math
 from pathlib import Path
 
@@ -157,5 +158,9 @@ def test_job_writes_a_complete_heldout_run_and_resumes(tmp_path):
     assert meta["n_frames"] == 3 and meta["intrinsics"]["width"] == 64
     table = read_table(Path(res["run_dir"]))
     assert (table["car_pixels"] > 0).all() and (table["front_pixels"] > 0).all()
+    # the twin at the same poses sees the same car (a look change, not a scene change)
+    agree = json.loads((tmp_path / "twin_agreement.json").read_text())
+    assert agree["frames"] == 3 and agree["mask_iou"]["mean"] > 0.6, agree["mask_iou"]
+    assert (tmp_path / "twin_vs_blender.png").is_file()
     again = run(cfg, tmp_path)
     assert again["rendered"] == 0 and again["frames"] == 3
