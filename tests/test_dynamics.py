@@ -247,3 +247,23 @@ def test_latency_changes_the_flight_and_none_logs_zero_delay():
     # the same first command, acting 150 ms later: the drone has moved less by the next frame
     assert base.loc[0, "cmd_pitch"] == late.loc[0, "cmd_pitch"]
     assert not np.allclose(base[["x", "y"]].to_numpy()[:5], late[["x", "y"]].to_numpy()[:5])
+
+
+def test_job_validation_names_bad_latency_and_ranges_before_any_work():
+    from nser.core.schema import validate_config
+
+    cfg = _resolve(job_config("evaluate", "flight=random"))
+    validate_config(cfg)  # the shipped ranges are valid
+    bad = _resolve(
+        job_config(
+            "evaluate",
+            "flight=random",
+            "flight.latency.ms_range=[200,0]",
+            "drone.randomize.gain=[0,1]",
+            "drone.yaw_gain=-1",
+        )
+    )
+    with pytest.raises(ConfigError) as err:
+        validate_config(bad)
+    for key in ("flight.latency.ms_range", "drone.randomize.gain", "drone.yaw_gain"):
+        assert key in str(err.value)

@@ -157,6 +157,8 @@ RULES: dict[str, Rule] = {
     "drone.wind_std": NON_NEGATIVE,
     "drone.wind_tau": POSITIVE,
     "drone.noise_std": NON_NEGATIVE,
+    "drone.gain": POSITIVE,
+    "drone.yaw_gain": POSITIVE,
     # flight loop: a non-positive period or duration, or a non-finite timeout, never ends a flight
     "flight.gimbal_deg": GIMBAL,
     "flight.frame_period_s": Real(gt=0, hi=10, what="seconds between processed frames"),
@@ -325,7 +327,25 @@ def _check_poses(cfg: Mapping) -> Iterator[str]:
             yield f"{key}={poses} names a pose twice; list each pose once"
 
 
-CHECKS: list[Check] = [_check_far_near, _check_val_runs, _check_poses]
+def _check_dynamics(cfg: Mapping) -> Iterator[str]:
+    """``flight.latency`` and the ``drone.randomize`` ranges, by their owners' own parsers."""
+    from nser.flight.latency import LatencyConfig
+    from nser.sim.drone import parse_ranges
+
+    for key, parse in (
+        ("flight.latency", LatencyConfig.from_config),
+        ("drone.randomize", parse_ranges),
+    ):
+        value = _get(cfg, key)
+        if value is _ABSENT or value is None:
+            continue
+        try:
+            parse(value)
+        except ConfigError as exc:
+            yield str(exc).rstrip(".")
+
+
+CHECKS: list[Check] = [_check_far_near, _check_val_runs, _check_poses, _check_dynamics]
 
 
 def register(rules: Mapping[str, Rule] = (), checks: Sequence[Check] = ()) -> None:
