@@ -166,21 +166,22 @@ def make_server(ann: Annotator, host: str, port: int) -> ThreadingHTTPServer:
         def _error(self, code: int, msg: str) -> None:
             self._json(code, {"error": msg})
 
-        def _allowed_hosts(self) -> set[str]:
-            p = self.server.server_address[1]
-            names = {str(host), "127.0.0.1", "localhost", "[::1]"}
-            return {f"{n}:{p}" for n in names}
-
         def _trusted(self) -> bool:
-            """Host (and Origin, when given) name this server; else answer 403."""
-            allowed = self._allowed_hosts()
-            if self.headers.get("Host", "") not in allowed:
+            """Host (and Origin, when given) name this machine's loopback or the bound host, on
+            any port (an SSH tunnel may use another local port); else answer 403."""
+            from urllib.parse import urlsplit
+
+            names = {str(host).lower(), "127.0.0.1", "localhost", "::1"}
+            hostname = urlsplit(f"//{self.headers.get('Host', '')}").hostname
+            if hostname not in names:
                 self._error(403, "unexpected Host header; open the page at its printed address.")
                 return False
             origin = self.headers.get("Origin")
-            if origin is not None and origin not in {f"http://{a}" for a in allowed}:
-                self._error(403, f"requests from {origin} are not accepted.")
-                return False
+            if origin is not None:
+                o = urlsplit(origin)
+                if o.scheme != "http" or o.hostname not in names:
+                    self._error(403, f"requests from {origin} are not accepted.")
+                    return False
             return True
 
         def do_GET(self) -> None:  # noqa: N802
