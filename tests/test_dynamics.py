@@ -267,3 +267,20 @@ def test_job_validation_names_bad_latency_and_ranges_before_any_work():
         validate_config(bad)
     for key in ("flight.latency.ms_range", "drone.randomize.gain", "drone.yaw_gain"):
         assert key in str(err.value)
+
+
+def test_gym_env_draws_its_drone_per_episode(sim_cfg, camera_cfg, drone_cfg):
+    from nser.sim.env import TwinEnv
+
+    drone = {**drone_cfg, "randomize": {"gain": [0.8, 1.2], "tau_velocity": [0.2, 0.45]}}
+    env = TwinEnv(sim_cfg, dict(camera_cfg, width=64, height=36), drone, render_rgb=False)
+    try:
+        env.reset(seed=3)
+        a = dict(env.dynamics)
+        env.reset(seed=3)
+        assert env.dynamics == a and 0.8 <= a["gain"] <= 1.2
+        assert env.drone.p.gain == a["gain"]
+        env.reset(seed=4)
+        assert env.dynamics["gain"] != a["gain"]
+    finally:
+        env.close()

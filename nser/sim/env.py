@@ -24,7 +24,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from nser.sim.drone import DroneParams, DroneState, KinematicDrone
+from nser.sim.drone import DroneParams, DroneState, KinematicDrone, draw_dynamics
 from nser.sim.poses import POSE_NAMES, Pose2D, jitter, start_pose
 from nser.sim.twin import Frame, Twin
 
@@ -87,6 +87,7 @@ class TwinEnv(gym.Env):
         self.action_space = spaces.Box(-100, 100, (3,), np.int64)
         self.goal = Pose2D.from_cfg(sim["goal"])
         self.drone: KinematicDrone | None = None
+        self.dynamics: dict[str, Any] = {}  # the episode's drawn drone (drone.randomize)
         self.frame: Frame | None = None
         self._steps = 0
 
@@ -128,10 +129,10 @@ class TwinEnv(gym.Env):
             )
         if "gimbal_deg" in options:
             self.twin.set_gimbal(float(options["gimbal_deg"]))
+        run_seed = int(self.np_random.integers(0, 2**31 - 1))
+        params, self.dynamics = draw_dynamics(self.params, run_seed)  # drone.randomize, per episode
         self.drone = KinematicDrone(
-            self.params,
-            DroneState(pose.x, pose.y, self.params.altitude, pose.yaw),
-            seed=int(self.np_random.integers(0, 2**31 - 1)),
+            params, DroneState(pose.x, pose.y, params.altitude, pose.yaw), seed=run_seed
         )
         self._steps = 0
         return self._observe(), self._info()
