@@ -31,6 +31,7 @@ pipeline:
   common: []           # overrides given to every stage, e.g. "pipeline.common=['camera.width=320']"
   report: true         # write report.md / report.html at the end
   keep_going: true     # a failed stage skips what needs it; the rest runs, the report is written, exit 1
+  seeds: null          # [0,1,2]: train and evaluate the learned parts once per seed (report_seed<S>.md; seeds.md: mean ± sd)
 
 hydra:
   run:

@@ -11,7 +11,7 @@ import base64
 import html
 import os
 import re
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -56,7 +56,20 @@ def _perception(outputs: Mapping[str, Mapping[str, Any]]) -> list[str]:
     return lines
 
 
-def _docs(outputs, names: list[tuple[str, str]]) -> tuple[list[dict], list[str]]:
+# the pipeline's evaluation stages and their labels: the twin suite, then the shifted domain
+TWIN_EVALS = (
+    ("eval_teacher_oracle", "NSER-IBVS teacher (oracle perception)"),
+    ("eval_teacher_learned", "NSER-IBVS teacher (YOLO + splitter)"),
+    ("eval_student", "Student"),
+)
+SHIFTED_EVALS = (
+    ("eval_shifted_zero_shot", "Student zero-shot (sim only)"),
+    ("eval_shifted_finetuned", "Student fine-tuned on the shifted domain"),
+)
+EVAL_STAGES = (*TWIN_EVALS, *SHIFTED_EVALS)
+
+
+def _docs(outputs, names: Sequence[tuple[str, str]]) -> tuple[list[dict], list[str]]:
     docs, labels = [], []
     for stage, label in names:
         o = outputs.get(stage)
@@ -95,14 +108,7 @@ def build_markdown(
     if lines:
         md += ["", "## Perception and distillation", "", *lines]
     images: list[Path] = []
-    docs, labels = _docs(
-        outputs,
-        [
-            ("eval_teacher_oracle", "NSER-IBVS teacher (oracle perception)"),
-            ("eval_teacher_learned", "NSER-IBVS teacher (YOLO + splitter)"),
-            ("eval_student", "Student"),
-        ],
-    )
+    docs, labels = _docs(outputs, TWIN_EVALS)
     if docs:
         md += ["", "## Closed loop in the twin (paper Table 3 layout)", "", table3(docs, labels)]
         md += ["Flight statuses:", "", status_table(docs, labels)]
@@ -111,13 +117,7 @@ def build_markdown(
             for d, label in zip(docs, labels, strict=True)
         ]
         md += ["", "## Beside the paper's Table 3 (simulation)", "", table3_vs_paper(paper_rows)]
-    sdocs, slabels = _docs(
-        outputs,
-        [
-            ("eval_shifted_zero_shot", "Student zero-shot (sim only)"),
-            ("eval_shifted_finetuned", "Student fine-tuned on the shifted domain"),
-        ],
-    )
+    sdocs, slabels = _docs(outputs, SHIFTED_EVALS)
     if sdocs:
         md += [
             "",
