@@ -107,6 +107,17 @@ def check_same_config(configs: list[dict], dirs: list[Path]) -> None:
                 f"({shown}{more}). Merge only the parts of one suite (same controller, perception, "
                 "sim, camera, drone, flight, backend, goal and eval.seed)."
             )
+    # the same config can name files of other content (a goal file, a checkpoint rewritten in
+    # place): the parts' resume records hold them by content (nser.core.resume)
+    from nser.core.resume import RESUME_FILE, describe_changes
+
+    records = [(d, read_json(d / RESUME_FILE)) for d in dirs if (d / RESUME_FILE).is_file()]
+    for d, rec in records[1:]:
+        if rec.get("key") != records[0][1].get("key"):
+            raise ConfigError(
+                f"cannot merge {records[0][0]} and {d}: their flights were made with different "
+                f"configurations or sources ({describe_changes(records[0][1].get('config', {}), rec.get('config', {}))})."
+            )
 
 
 def part_flights(d: Path, doc: dict) -> list[tuple[dict, Path]]:

@@ -332,3 +332,17 @@ def test_ctrl_c_ends_the_job_with_one_line(tmp_path):
     assert "Traceback" not in err and "KeyboardInterrupt" not in err, err[-3000:]
     assert "nser.generate: interrupted" in err
     assert not any(_alive(w) for w in workers)
+
+
+def test_merge_refuses_parts_flown_with_different_goal_content(evaluation, tmp_path, capsys):
+    goal = tmp_path / "goal.json"
+    shutil.copy(evaluation / "goal.json", goal)
+    a, b = tmp_path / "a", tmp_path / "b"
+    assert run_in_process("evaluate", a, *EVAL, f"goal.file={goal}") == 0
+    doc = json.loads(goal.read_text())
+    doc["points"][0][0] += 1.0
+    goal.write_text(json.dumps(doc))  # the same path, another goal
+    assert run_in_process("evaluate", b, *EVAL, "eval.poses=[right]", f"goal.file={goal}") == 0
+    assert run_in_process("merge", tmp_path / "m", f"merge.parts=[{a},{b}]") == 2
+    err = capsys.readouterr().err
+    assert "cannot merge" in err and "goal.file" in err, err
