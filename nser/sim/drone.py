@@ -51,9 +51,8 @@ POSITIVE = ("max_speed", "max_yaw_rate_deg", "dt", "altitude", "gain", "yaw_gain
 NON_NEGATIVE = ("tau_velocity", "tau_yaw", "wind_std", "noise_std")
 # what domain randomisation may vary: the response's lag and gain, and the wind gusts
 RANDOMIZABLE = ("tau_velocity", "tau_yaw", "gain", "yaw_gain", "wind_std", "wind_tau")
-DYNAMICS_STREAM = (
-    0xD1  # the seed stream of the per-run draws (the run's jitter stream is left as is)
-)
+# the seed stream of the per-run draws (the run's own stream, its start-pose jitter, is left as is)
+DYNAMICS_STREAM = 0xD1
 
 
 def check_value(key: str, value: Any, strict: bool) -> float:
