@@ -367,6 +367,8 @@ def test_bad_labels_are_clear_errors(outside_data, tmp_path):
     (odd / "IMG_1.txt").write_text("1 2 3\n")
     with pytest.raises(ConfigError, match="no label format"):
         read_truth(folder, odd)
+    with pytest.raises(ConfigError, match="does not fit"):
+        read_truth(folder, outside_data["root"] / "coco.json", fmt="yolo")
     (tmp_path / "other.json").write_text('{"frames": []}')
     with pytest.raises(ConfigError, match="not COCO"):
         read_truth(folder, tmp_path / "other.json")
@@ -445,6 +447,38 @@ def test_evaluation_measures_a_known_degradation(outside_data, tmp_path):
             np.array([[0, 0], [4, 0], [4, 2], [0, 2]]), np.array([[4, 2], [0, 2], [0, 0], [4, 0]])
         )
         == 0
+    )
+
+
+def test_segmenter_and_splitter_give_ordered_keypoints(outside_data):
+    """The learned teacher's path (segmenter → splitter → keypoints), with an untrained splitter:
+    its keypoints exist and are scored against the true parts (the truth's own front points)."""
+    from nser.models.splitter import SplitterModule
+    from nser.perception.evaluation import SegmenterPredictor, read_rgb
+    from nser.perception.splitter import SplitterPredictor
+    from nser.perception.yolo import Segmentation
+
+    masks = outside_data["masks"]
+    truths = read_truth(outside_data["folder"], outside_data["root"] / "yolo_labels")[:3]
+    for t in truths:
+        m = t.mask(masks[t.name].shape)
+        ys, xs = np.nonzero(m)
+        t.front = (float(xs.mean()) + 0.5, float(ys.min()) + 0.5)  # the top of the car
+    by_key = {FakeSegmenter.key(read_rgb(t.image)): t for t in truths}
+
+    def segment(rgb):
+        m = by_key[FakeSegmenter.key(rgb)].mask(rgb.shape[:2])
+        return Segmentation(m, 0.9, np.zeros((0, 2)))
+
+    splitter = SplitterPredictor.from_module(SplitterModule(input_mode="roi", roi_size=32))
+    s = evaluate(truths, SegmenterPredictor(segment, splitter), worst=0).summary
+    assert s["detection_rate"] == 1.0 and s["mask_iou"] == pytest.approx(1.0)
+    assert s["corner_error_px"] == pytest.approx(0.0)  # the same mask: the same box
+    assert s["keypoint_frames"] == 3 and s["keypoint_error_px"] is not None
+    # the box is right, so an error can only be a wrong front: 0 or a swap of the box's sides
+    assert (
+        0.0 <= s["keypoint_error_px"] < max(masks[t.name].shape)
+        and s["keypoint_within_rate"] is not None
     )
 
 

@@ -477,6 +477,11 @@ def read_truth(
             raise ConfigError(f"perceval.labels={str(labels)!r} does not exist.")
         images = src / "images" if (src / "images").is_dir() else src
         kind = detect_format(lab) if fmt in ("auto", "run") else fmt
+        if (kind == "coco" and not lab.is_file()) or (kind == "yolo" and lab.is_file()):
+            raise ConfigError(
+                f"perceval.format={fmt} does not fit perceval.labels={str(lab)!r}: YOLO labels are "
+                "a folder of .txt files, COCO a .json file, plain boxes a .csv file or a folder."
+            )
         if kind == "coco":
             truths = read_coco(lab, images, category)
         elif kind == "boxes":
