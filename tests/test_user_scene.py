@@ -305,3 +305,125 @@ def test_intrinsics_undistort_is_identity_without_lens():
     assert "lens" not in i.to_dict()
     assert np.allclose(j.distort(j.undistort(pts)), pts, atol=1e-3)
     assert j.scaled(2).lens.width == 128
+
+
+def test_example_files_make_a_user_scene(sim_cfg, camera_cfg, tmp_path):
+    """The walkthrough's files (docs/user_scene.md): mesh + length + floor photo + calibration."""
+    from nser.sim.examples import write_examples
+
+    files = write_examples(tmp_path / "files")
+    target = {"mesh": str(files["mesh"]), "length_m": 0.45, "front_axis": "-y"}
+    floor = {"image": str(files["floor"]), "tile_m": 1.0}
+    cam = {"calibration": str(files["calibration"])}
+    with _twin(sim_cfg, camera_cfg, tmp_path, camera=cam, target=target, floor=floor) as tw:
+        assert tw.intr.lens is not None and tw.intr.lens.fx == pytest.approx(925.0 * 192 / 1280)
+        g = Pose2D.from_cfg(sim_cfg["goal"])
+        fr = tw.render(g.x, g.y, 1.1, g.yaw)
+        v, u = np.nonzero(fr.mask)
+        assert abs(u.mean() - 96) < 8  # centred, seen from behind
+        assert (fr.part[fr.mask] == PART_BACK).mean() > 0.5  # the back faces the goal camera
+
+
+# -- randomisation -------------------------------------------------------------------------------
+def _random_cfg(tmp_path, carpet_seed=0):
+    from conftest import CONF
+    from hydra import compose, initialize_config_dir
+    from omegaconf import OmegaConf
+
+    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
+        sim = OmegaConf.to_container(
+            compose(config_name="generate", overrides=["sim=twin_random"]).sim, resolve=True
+        )
+    sim["target"]["cache_dir"] = str(tmp_path / "cache")
+    sim["carpet"] = {"style": "persian", "seed": carpet_seed}
+    return sim
+
+
+def test_scene_draws_are_seeded_and_within_bounds(tmp_path):
+    from nser.sim.randomize import draw_scene
+
+    rnd = _random_cfg(tmp_path)["randomize"]
+    draws = [draw_scene(rnd, (0, k), 0, 3) for k in range(40)]
+    assert draw_scene(rnd, (0, 5), 0, 3) == draws[5]  # seeded
+    assert {d.floor for d in draws} == {"procedural", "cars"}  # images skipped: none given
+    assert len({d.target_index for d in draws}) == 3
+    for d in draws:
+        assert -25 <= d.target_hue_deg <= 25 and 0.75 <= d.target_brightness <= 1.25
+        assert 0 <= d.distractors <= 6 and 0 <= d.distractor_cars <= 4
+        assert 0.4 <= d.light["ambient"] <= 0.75 and d.light["direction"][2] > 0.6
+    with pytest.raises(ConfigError, match="randomize.floor"):
+        draw_scene({"floor": ["marble"]}, (0,), 0, 1)
+    with pytest.raises(ConfigError, match="lo <= hi"):
+        draw_scene({"target_hue_deg": [5, -5]}, (0,), 0, 1)
+
+
+def test_random_twin_varies_scenes_keeps_labels_and_is_deterministic(camera_cfg, tmp_path):
+    from nser.sim.twin import Twin
+
+    cam = {**camera_cfg, **SMALL}
+    g = (-1.12, 0.0, 1.1, 0.0)
+    frames, floors = [], set()
+    for k in (0, 1, 2):
+        with Twin(_random_cfg(tmp_path, k), cam) as tw:
+            fr = tw.render(*g)
+            again = tw.render(*g)
+            assert np.array_equal(fr.rgb, again.rgb)  # per-frame draws seeded by the view
+            other = tw.render(-1.1, 0.05, 1.1, 0.02)
+            assert np.abs(other.rgb.astype(int) - fr.rgb.astype(int)).mean() > 1
+            assert fr.mask.sum() > 100 and _front_back_ok(
+                tw, tw.render(0.0, 1.0, 1.1, -math.pi / 2)
+            )
+            floors.add(tw.draw.floor)
+            frames.append(fr)
+    assert np.abs(frames[0].rgb.astype(int) - frames[1].rgb.astype(int)).mean() > 10
+    with Twin(_random_cfg(tmp_path, 1), cam) as tw:  # the same seeds: the same scene and frame
+        assert np.array_equal(tw.render(*g).rgb, frames[1].rgb)
+
+
+def test_target_mesh_list_and_car_distractors(sim_cfg, camera_cfg, tmp_path):
+    from nser.sim.twin import Twin
+
+    a, b = tmp_path / "a.glb", tmp_path / "b.glb"
+    toy_car(0.4).export(a)
+    toy_car(0.4, "-y").export(b)
+    sim = _random_cfg(tmp_path, 3)
+    sim["target"].update(mesh=[str(a), {"mesh": str(b), "front_axis": "-y"}], length_m=0.45)
+    sim["randomize"].update(distractor_cars=[3, 3], distractors=[0, 0])
+    seen = set()
+    for k in range(4):
+        sim["carpet"]["seed"] = k
+        with Twin(sim, {**camera_cfg, **SMALL}) as tw:
+            seen.add(tw.target_info["source"])
+            assert len(tw.scene.distractor_ids) == 3
+            assert 2 * tw.scene.car.half_length == pytest.approx(0.45, rel=0.06)
+            tw.set_gimbal(90.0)
+            fr = tw.render(0.0, 0.0, 7.0, 0.0, rgb=False)  # from above: distractors are not car
+            assert np.isfinite(fr.depth[~fr.mask]).any()
+    assert seen == {str(a), str(b)}
+
+
+def test_shifted_twin_applies_its_appearance(sim_cfg, camera_cfg):
+    from conftest import CONF
+    from hydra import compose, initialize_config_dir
+    from omegaconf import OmegaConf
+
+    from nser.sim.twin import Twin
+
+    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
+        shifted = OmegaConf.to_container(
+            compose(config_name="fly", overrides=["sim=twin_shifted"]).sim, resolve=True
+        )
+    plain = {k: v for k, v in shifted.items() if k != "appearance"}
+    cam = {**camera_cfg, **SMALL}
+    with Twin(shifted, cam) as ts, Twin(plain, cam) as tp:
+        view = (0.0, 1.0, 1.1, -math.pi / 2 + 0.45)  # the car near the image's edge
+        a, b = ts.render(*view), tp.render(*view)
+        assert a.mask.sum() > 50
+        assert not np.array_equal(a.part, b.part)  # the distortion moved the labels
+        assert np.array_equal(ts.render(*view, rgb=False).part, a.part)
+
+        # noise: neighbouring pixels differ more than in the clean frame
+        def rough(im):
+            return np.abs(np.diff(im.astype(int), axis=1)).mean()
+
+        assert rough(a.rgb) > rough(b.rgb)

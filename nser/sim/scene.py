@@ -233,6 +233,41 @@ class Scene:
             )
             self.distractor_ids.append(uid)
 
+    def add_mesh_distractors(
+        self,
+        meshes: list[tuple[str, float]],
+        rng: np.random.Generator,
+        carpet_size: tuple[float, float],
+        tint: bool = False,
+    ) -> None:
+        """Place car-frame OBJ meshes (path, scale) on the floor, clear of the car (> 0.9 m).
+
+        ``tint``: multiply each one's colours by a random colour (variety from one model).
+        """
+        for obj, scale in meshes:
+            col = [*rng.uniform(0.35, 1.0, 3).tolist(), 1.0] if tint else [1.0, 1.0, 1.0, 1.0]
+            vis = pb.createVisualShape(
+                pb.GEOM_MESH,
+                fileName=str(obj),
+                meshScale=[float(scale)] * 3,
+                rgbaColor=col,
+                physicsClientId=self.client,
+            )
+            for _try in range(50):
+                x = rng.uniform(-carpet_size[0] / 2 + 0.2, carpet_size[0] / 2 - 0.2)
+                y = rng.uniform(-carpet_size[1] / 2 + 0.2, carpet_size[1] / 2 - 0.2)
+                if math.hypot(x, y) > 0.9:
+                    break
+            uid = pb.createMultiBody(
+                0,
+                -1,
+                vis,
+                [x, y, 0.0],
+                pb.getQuaternionFromEuler([0, 0, rng.uniform(0, 6.28)]),
+                physicsClientId=self.client,
+            )
+            self.distractor_ids.append(uid)
+
     def render(
         self,
         intr: Intrinsics,

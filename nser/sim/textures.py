@@ -132,3 +132,72 @@ def tiled_texture(
     tile = cv2.resize(img, (tw, th), interpolation=interp)
     reps = (-(-h // th), -(-w // tw), 1)
     return np.tile(tile, reps)[:h, :w]
+
+
+def cartoon_car(
+    img: np.ndarray, centre: tuple[float, float], length: float, angle: float, colour
+) -> None:
+    """Draw a top-view cartoon car (body, cabin, four wheels) into ``img`` in place."""
+    c, s = np.cos(angle), np.sin(angle)
+    rot = np.array([[c, -s], [s, c]])
+
+    def poly(pts):
+        p = (np.asarray(pts, float) * length) @ rot.T + centre
+        return np.round(p).astype(np.int32)
+
+    dark = tuple(int(v * 0.45) for v in colour)
+    for wx in (-0.3, 0.3):
+        for wy in (-0.27, 0.27):
+            cv2.fillConvexPoly(
+                img,
+                poly(
+                    [
+                        [wx - 0.1, wy - 0.06],
+                        [wx + 0.1, wy - 0.06],
+                        [wx + 0.1, wy + 0.06],
+                        [wx - 0.1, wy + 0.06],
+                    ]
+                ),
+                (25, 25, 25),
+            )
+    cv2.fillConvexPoly(
+        img,
+        poly([[-0.5, -0.22], [0.42, -0.22], [0.5, 0.0], [0.42, 0.22], [-0.5, 0.22]]),
+        tuple(int(v) for v in colour),
+    )
+    cv2.fillConvexPoly(
+        img, poly([[-0.25, -0.16], [0.12, -0.16], [0.12, 0.16], [-0.25, 0.16]]), dark
+    )
+    cv2.fillConvexPoly(
+        img, poly([[0.12, -0.15], [0.22, -0.12], [0.22, 0.12], [0.12, 0.15]]), (170, 210, 235)
+    )
+
+
+def rug_photo(size: int = 512, seed: int = 0, cars: int = 14) -> np.ndarray:
+    """A top view (RGB uint8) of a play rug printed with cartoon cars: a busy floor whose
+    prints look like the target (hard distractors, like the paper's carpet), with uneven
+    lighting and noise like a photo. Used as a floor by ``sim=twin_random`` and as the example
+    floor photo (:mod:`nser.sim.examples`)."""
+    rng = np.random.default_rng(seed)
+    yy, xx = np.mgrid[0:size, 0:size].astype(np.float32)
+    weave = 0.5 + 0.25 * np.sin(xx * 1.3) * np.sin(yy * 1.3)
+    base = np.array([205, 185, 150], np.float32)[None, None] * (0.9 + 0.1 * weave[..., None])
+    img = base.astype(np.uint8).copy()
+    roads = rng.integers(0, size, 2)
+    cv2.line(img, (0, int(roads[0])), (size, int(roads[0])), (120, 120, 125), size // 14)
+    cv2.line(img, (int(roads[1]), 0), (int(roads[1]), size), (120, 120, 125), size // 14)
+    for _ in range(cars):
+        hue = rng.uniform(0, 180)
+        col = cv2.cvtColor(
+            np.uint8([[[hue, rng.uniform(120, 255), rng.uniform(130, 240)]]]), cv2.COLOR_HSV2RGB
+        )[0, 0]
+        cartoon_car(
+            img,
+            tuple(rng.uniform(0, size, 2)),
+            rng.uniform(0.08, 0.16) * size,
+            rng.uniform(0, 2 * np.pi),
+            col,
+        )
+    light = 0.85 + 0.3 * (xx / size) * (1 - 0.5 * yy / size)  # uneven lighting of a real photo
+    out = img.astype(np.float32) * light[..., None] + rng.normal(0, 4, img.shape)
+    return np.clip(out, 0, 255).astype(np.uint8)

@@ -13,6 +13,7 @@ import math
 import pkgutil
 from collections.abc import Mapping
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import cv2
@@ -20,16 +21,20 @@ import numpy as np
 import pybullet as pb
 
 from nser.core.errors import ConfigError, check_choice, check_range
+from nser.core.io import atomic_write_bytes
 from nser.geometry.calibration import load_calibration, render_maps
 from nser.geometry.camera import Intrinsics, camera_rotation
 from nser.geometry.obb import PART_BACK, PART_FRONT
-from nser.sim.assets import prepare_target_mesh
+from nser.sim import appearance
+from nser.sim.assets import prepare_target_mesh, toy_car
+from nser.sim.randomize import SceneDraw, draw_scene
 from nser.sim.room import Lighting, RoomGeometry, RoomRenderer
 from nser.sim.scene import Scene
 from nser.sim.textures import (
     carpet_texture,
     floor_texture,
     load_image,
+    rug_photo,
     tiled_texture,
     wall_texture,
 )
@@ -116,6 +121,12 @@ class SceneInputs:
     wall_images: list[np.ndarray]
     target_obj: str | None = None
     target_info: dict | None = None
+    targets: list[tuple[str, dict]] = field(default_factory=list)  # all of sim.target.mesh
+    random_floor_images: list[np.ndarray] = field(default_factory=list)
+
+    def choose_target(self, index: int) -> None:
+        if self.targets:
+            self.target_obj, self.target_info = self.targets[index % len(self.targets)]
 
 
 def check_scene(
@@ -140,11 +151,38 @@ def check_scene(
             raise ConfigError(
                 f"{key}={t!r} must be the metres one copy of the image covers (0.01–100)."
             )
+    rnd = sim.get("randomize") or {}
+    inputs.random_floor_images = _images("sim.randomize.floor_images", rnd.get("floor_images"))
     target = sim.get("target") or {}
-    if target.get("mesh"):
-        obj, info = prepare_target_mesh(target, target.get("cache_dir") or TARGET_CACHE)
-        inputs.target_obj, inputs.target_info = str(obj), info
+    meshes = target.get("mesh")
+    if meshes:  # one mesh, or a list (one per twin): paths or mappings overriding the settings
+        entries = [meshes] if isinstance(meshes, str | Mapping) else list(meshes)
+        for e in entries:
+            t = {**target, **(e if isinstance(e, Mapping) else {"mesh": e})}
+            obj, info = prepare_target_mesh(t, target.get("cache_dir") or TARGET_CACHE)
+            inputs.targets.append((str(obj), info))
+        pick = target.get("pick")
+        inputs.choose_target(int(pick) if pick is not None else int(sim.get("seed", 0)))
     return inputs
+
+
+def _distractor_cars(
+    inputs: SceneInputs, sim: Mapping[str, Any], draw: SceneDraw
+) -> list[tuple[str, float]]:
+    """Car-like distractors: the list's other target meshes, then the project's toy car."""
+    if draw.distractor_cars <= 0:
+        return []
+    cache = Path((sim.get("target") or {}).get("cache_dir") or TARGET_CACHE)
+    glb = cache / "toy_car_distractor.glb"
+    if not glb.is_file():
+        atomic_write_bytes(glb, toy_car(0.4).export(file_type="glb"))
+    toy, _ = prepare_target_mesh({"mesh": str(glb), "length_m": 0.4}, cache)
+    pool = [o for o, _ in inputs.targets if o != inputs.target_obj] + [str(toy)]
+    rng = np.random.default_rng(draw.seed + 3)
+    return [
+        (pool[i % len(pool)], float(rng.uniform(*draw.distractor_scale)))
+        for i in range(draw.distractor_cars)
+    ]
 
 
 def _interp(name: str) -> int:
@@ -163,6 +201,19 @@ class Twin:
         check_choice("sim.quality", self.quality, QUALITIES)
         self.q = sim["qualities"][self.quality]
         inputs = check_scene(sim, camera)
+        seed = int(sim.get("seed", 0))
+        rnd = sim.get("randomize") or {}
+        # one scene draw per twin (its seeds: sim.seed and the carpet seed, which
+        # generate.randomize_carpet changes per run); None: the configured scene as it is
+        self.draw: SceneDraw | None = None
+        if rnd:
+            self.draw = draw_scene(
+                rnd,
+                (seed, int((sim.get("carpet") or {}).get("seed", 0))),
+                len(inputs.random_floor_images),
+                len(inputs.targets),
+            )
+            inputs.choose_target(self.draw.target_index)
         self.intr = inputs.intr
         self.target_info = inputs.target_info
         # a calibrated lens: render its ideal pinhole (grown to hold every ray), then remap
@@ -182,17 +233,36 @@ class Twin:
             str(car["urdf"]),
             float(car["scale"]),
             float(car.get("yaw_deg", 0.0)),
-            int(sim.get("distractors", 0)),
-            int(sim.get("seed", 0)),
+            int(sim.get("distractors", 0)) + (self.draw.distractors if self.draw else 0),
+            seed if self.draw is None else self.draw.seed,
             self.geo.carpet_size,
             target_obj=inputs.target_obj,
         )
+        if self.draw is not None:
+            self.scene.add_mesh_distractors(
+                _distractor_cars(inputs, sim, self.draw),
+                np.random.default_rng(self.draw.seed + 5),
+                self.geo.carpet_size,
+                tint=True,
+            )
         self._renderer = self._pick_renderer(str(sim.get("renderer", "tiny")))
-        self._rng = np.random.default_rng(int(sim.get("seed", 0)) + 17)
-        seed = int(sim.get("seed", 0))
+        self._seed = seed if self.draw is None else self.draw.seed
+        self._appearance = dict(sim.get("appearance") or {})
+        rand_app = self._appearance.pop("random", None)
+        self._sensor = appearance.SensorModel(rand_app, seed + 23) if rand_app else None
         ppm = float(self.q["texture_ppm"])
         floor, walls = sim.get("floor") or {}, sim.get("walls") or {}
-        if inputs.floor_images:  # the user's carpet photo, tiled every floor.tile_m metres
+        d = self.draw
+        if d is not None and not inputs.floor_images and d.floor != "procedural":
+            img = (
+                rug_photo(512, d.carpet_seed, d.rug_cars)
+                if d.floor == "cars"
+                else inputs.random_floor_images[d.floor_image]
+            )
+            carpet = tiled_texture(img, self.geo.carpet_size, ppm, d.floor_tile_m)
+        elif d is not None and not inputs.floor_images:
+            carpet = carpet_texture(d.carpet_style, d.carpet_seed, self.geo.carpet_size, ppm)
+        elif inputs.floor_images:  # the user's carpet photo, tiled every floor.tile_m metres
             t = floor.get("tile_m")
             carpet = tiled_texture(
                 _pick(inputs.floor_images, floor.get("pick"), seed),
@@ -214,7 +284,11 @@ class Twin:
         else:
             wall = wall_texture(seed, pixels_per_m=ppm / 3)
         self.textures = (carpet, floor_texture(seed, pixels_per_m=ppm / 2), wall)
-        lt = self.q["lighting"]
+        self.light = dict(self.q["lighting"])
+        if d is not None:  # the drawn light: direction, strength and colour
+            self.light.update(d.light)
+            self.light["color"] = list(d.light["tint"])
+        lt = self.light
         self.lighting = Lighting(
             ambient=float(lt["ambient"]),
             diffuse=float(lt["diffuse"]),
@@ -279,7 +353,7 @@ class Twin:
         ss = int(self.q.get("supersample", 1)) if rgb else 1
         rintr = self._render_intr
         intr = rintr.scaled(ss) if ss > 1 else rintr
-        light = dict(self.q["lighting"])
+        light = self.light
         obj_rgb, obj_depth, seg = self.scene.render(
             intr, cam_pos, R, self.near, self.far, light, self._renderer
         )
@@ -295,12 +369,26 @@ class Twin:
             part = _downsample_parts(part, ss)
             image = cv2.resize(image, (rintr.width, rintr.height), interpolation=cv2.INTER_AREA)
             depth = depth[ss // 2 :: ss, ss // 2 :: ss]
+        if image is not None and self.draw is not None:  # the target's drawn colour
+            image = appearance.recolor_target(
+                image, part > 0, self.draw.target_hue_deg, self.draw.target_brightness
+            )
         if self._lens_maps is not None:  # the lens: labels and depth nearest, colour linear
             mx, my = self._lens_maps
             part = cv2.remap(part, mx, my, cv2.INTER_NEAREST, borderValue=0)
             depth = cv2.remap(depth, mx, my, cv2.INTER_NEAREST, borderValue=float("inf"))
             if image is not None:
                 image = cv2.remap(image, mx, my, cv2.INTER_LINEAR, borderValue=(0, 0, 0))
+        # per-frame draws seeded by the view, so frames do not depend on the render order
+        fseed = _frame_seed(self._seed, x, y, z, yaw, self.gimbal_deg)
+        if self._appearance:  # fixed effects (sim=twin_shifted); labels follow its distortion
+            if image is None:
+                part = appearance.warp_labels(part, self._appearance)
+            else:
+                frng = np.random.default_rng(fseed)
+                image, part = appearance.apply(image, part, self._appearance, frng)
+        if image is not None and self._sensor is not None:  # per-frame sensor draws
+            image = self._sensor(image, fseed)
         return Frame(
             rgb=image,
             part=part,
@@ -341,6 +429,12 @@ class Twin:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+def _frame_seed(seed: int, *view: float) -> int:
+    """A seed of the twin's seed and a view (pose to 0.1 mm / 1e-5 rad)."""
+    q = [int(round(v * 1e4)) & 0xFFFFFFFF for v in view]
+    return int(np.random.SeedSequence([abs(int(seed)), *q]).generate_state(1)[0])
 
 
 def _downsample_parts(part: np.ndarray, ss: int) -> np.ndarray:

@@ -1,0 +1,33 @@
+# Domain randomisation of scenes and sensor (nser/sim/randomize.py, nser/sim/appearance.py).
+# One scene draw per twin from sim.seed and carpet.seed: with python -m nser.generate set
+# generate.randomize_carpet=true, which gives every run its own carpet seed, so its own scene.
+# Per frame: the sensor effects under appearance.random (seeded by the view).
+defaults:
+  - twin
+  - _self_
+name: twin_random
+randomize:
+  floor: [procedural, cars, images]   # floor sources: the carpet styles, a busy rug of cartoon cars, floor_images
+  floor_images: []                    # photos to draw from (images is skipped while empty)
+  cars_tile_m: [0.8, 2.0]             # metres one copy of the cartoon-car rug covers
+  image_tile_m: [1.0, 2.5]
+  light:
+    azimuth_deg: [0, 360]             # direction toward the light
+    elevation_deg: [40, 90]
+    ambient: [0.4, 0.75]
+    diffuse: [0.2, 0.6]
+    tint: [[0.85, 1.15], [0.97, 1.03], [0.8, 1.15]]   # light colour per channel (warm to cool)
+  distractors: [0, 6]                 # primitive objects (boxes, cylinders, spheres)
+  distractor_cars: [0, 4]             # car-like meshes that are not the target (other target meshes, the toy car)
+  distractor_scale: [0.6, 1.4]        # their size relative to their mesh
+  target_hue_deg: [-25, 25]           # the target's colour within bounds
+  target_brightness: [0.75, 1.25]
+appearance:
+  random:                             # per frame (albumentations)
+    brightness: 0.2                   # ± fraction (exposure)
+    contrast: 0.2
+    gamma: [80, 125]                  # percent
+    white_balance: 0.08               # ± per-channel gain
+    noise_std: [0, 8]                 # grey levels
+    motion_blur: {p: 0.3, limit: 7}   # probability, kernel up to 7 px
+    jpeg_quality: [45, 95]
