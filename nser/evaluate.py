@@ -36,7 +36,7 @@ from nser.flight.loop import fly
 from nser.flight.session import Session, build_session
 from nser.report.metrics import error_source, log_metrics, metrics_document
 from nser.report.plots import evolution_plot, trajectories_plot
-from nser.report.tables import percent, status_table, table3
+from nser.report.tables import percent, status_table, table3, table3_vs_paper
 from nser.sim.poses import run_seed
 
 log = logging.getLogger(__name__)
@@ -345,12 +345,19 @@ def write_latency(path: Path, flights_dir: Path, jobs: list[tuple[str, int]]) ->
 def report(out: Path, doc: dict, c: dict) -> None:
     """Table and plots of one evaluation folder."""
     label = f"{doc.get('label', doc['controller'])} ({doc['perception']})"
+    role = {"teacher": "teacher", "student": "student"}.get(doc["controller"])
+    paper = (
+        "\n## Beside the paper's Table 3 (simulation)\n\n" + table3_vs_paper([(label, role, doc)])
+        if role and doc.get("ibvs_mode") != "classical"
+        else ""
+    )
     atomic_write_text(
         out / "table.md",
         f"# Evaluation: {label}\n\n"
         + table3([doc], [label])
         + "\nStatus counts:\n\n"
-        + status_table([doc], [label]),
+        + status_table([doc], [label])
+        + paper,
     )
     logs: dict[str, list[pd.DataFrame]] = {p: [] for p in doc["poses"]}
     for f in sorted((out / "flights").glob("*.csv")):

@@ -74,6 +74,7 @@ def test_evaluation_is_reproducible_with_one_and_two_workers(tmp_path: Path) -> 
     a, b = dirs
     for name in ("metrics.json", "table.md", "goal.json"):
         assert (a / name).read_bytes() == (b / name).read_bytes(), name
+    assert "| **Mean** | paper: teacher (sim) |" in (a / "table.md").read_text()  # beside ours
     assert _files(a, "flights/*.json") == _files(b, "flights/*.json")
     csv_a, csv_b = _files(a, "flights/*.csv"), _files(b, "flights/*.csv")
     assert len(csv_a) == 2 and csv_a.keys() == csv_b.keys()
