@@ -346,3 +346,33 @@ def test_merge_refuses_parts_flown_with_different_goal_content(evaluation, tmp_p
     assert run_in_process("merge", tmp_path / "m", f"merge.parts=[{a},{b}]") == 2
     err = capsys.readouterr().err
     assert "cannot merge" in err and "goal.file" in err, err
+
+
+# ---- train -------------------------------------------------------------------------------
+
+
+def test_train_refuses_to_resume_another_training(tmp_path, capsys):
+    from inprocess import compose_job
+    from omegaconf import OmegaConf
+
+    from nser.core.resume import check_folder
+    from nser.train import train_material
+
+    missing = tmp_path / "no_labels.csv"
+    args = ["experiment=student_pretrain_sim", "logger=none", f"data.labels=[{missing}]"]
+    out = tmp_path / "t"
+    (out / "checkpoints").mkdir(parents=True)
+    (out / "checkpoints" / "last.ckpt").write_bytes(b"a checkpoint of an earlier training")
+    assert run_in_process("train", out, *args) == 2
+    assert "no record" in capsys.readouterr().err  # made before records were kept
+    c = OmegaConf.to_container(compose_job("train", *args), resolve=True)
+    check_folder(out, "train", train_material(c), has_results=False, hint="")
+    assert run_in_process("train", out, *args, "model.lr=0.01") == 2
+    err = capsys.readouterr().err
+    assert "another configuration" in err and "model.lr" in err, err
+    # more epochs is the same training, resumed (it then stops on the missing label table)
+    assert run_in_process("train", out, *args, "trainer.max_epochs=99") == 2
+    assert "no_labels.csv" in capsys.readouterr().err
+    # starting over is asked for explicitly
+    assert run_in_process("train", out, *args, "model.lr=0.01", "trainer.resume=false") == 2
+    assert "no_labels.csv" in capsys.readouterr().err
