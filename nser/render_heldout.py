@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import logging
 import math
+import shutil
 import time
 from pathlib import Path
 from typing import Any
@@ -23,7 +24,7 @@ import numpy as np
 from omegaconf import DictConfig
 
 from nser.core.errors import ConfigError, check_choice, check_range
-from nser.core.io import atomic_dir, write_json
+from nser.core.io import atomic_dir, atomic_write_text, write_json
 from nser.core.job import cli, to_container
 from nser.data.runs import RunWriter, check_run, spec_hash
 from nser.render.blender import CARPETS, Camera, render, scene_description, worker_command
@@ -34,6 +35,8 @@ from nser.sim.twin import GIMBAL_RANGE_DEG, QUALITIES, Twin
 log = logging.getLogger(__name__)
 
 RENDERER = "blender-cycles"
+SETTINGS = ("samples", "denoise", "threads", "seed", "max_bounces", "view_transform", "exposure")
+LOOK = ("carpet", "carpet_colors", "light_power_w", "light_size_m", "sky_strength", "sky_color")
 
 
 def validate(r: DictConfig) -> None:
@@ -66,40 +69,15 @@ def _row(i: int, pose: tuple, cam: Camera, car: dict, gimbal: float) -> dict[str
     }
 
 
-def run(cfg: DictConfig, out: Path) -> dict:
+def heldout_spec(cfg: DictConfig) -> tuple[dict, dict, dict]:
+    """What the run folder must match (``spec``), the worker's render ``settings`` and the
+    scene's ``look`` options, from the job's config."""
     r = cfg.render_heldout
-    validate(r)
     sim, camera = to_container(cfg.sim), to_container(cfg.camera)
     altitude = float(r.altitude if r.altitude is not None else cfg.drone.altitude)
-    starts = [
-        (float(p["x"]), float(p["y"]), math.radians(float(p["yaw_deg"])))
-        for p in sim["poses"].values()
-    ]
-    g = sim["goal"]
-    goal = (float(g["x"]), float(g["y"]), math.radians(float(g["yaw_deg"])))
-    settings = {
-        k: to_container(r)[k]
-        for k in (
-            "samples",
-            "denoise",
-            "threads",
-            "seed",
-            "max_bounces",
-            "view_transform",
-            "exposure",
-        )
-    }
-    look = {
-        k: to_container(r)[k]
-        for k in (
-            "carpet",
-            "carpet_colors",
-            "light_power_w",
-            "light_size_m",
-            "sky_strength",
-            "sky_color",
-        )
-    }
+    rc = to_container(r)
+    settings = {k: rc[k] for k in SETTINGS}
+    look = {k: rc[k] for k in LOOK}
     spec = {
         "renderer": RENDERER,
         "frames": int(r.frames),
@@ -115,6 +93,20 @@ def run(cfg: DictConfig, out: Path) -> dict:
         "sim": sim,
         "camera": camera,
     }
+    return spec, settings, look
+
+
+def run(cfg: DictConfig, out: Path) -> dict:
+    r = cfg.render_heldout
+    validate(r)
+    spec, settings, look = heldout_spec(cfg)
+    sim, camera, altitude = spec["sim"], spec["camera"], spec["altitude"]
+    starts = [
+        (float(p["x"]), float(p["y"]), math.radians(float(p["yaw_deg"])))
+        for p in sim["poses"].values()
+    ]
+    g = sim["goal"]
+    goal = (float(g["x"]), float(g["y"]), math.radians(float(g["yaw_deg"])))
     final = out / "runs" / str(r.name)
     twin = Twin(sim, camera, quality=str(r.quality))
     try:
@@ -163,6 +155,7 @@ def _render_run(
         log.warning("camera lens distortion is not rendered: Blender frames are the ideal pinhole")
     cams = [Camera(f"{i:06d}", twin.intr, *twin.camera_pose(*p)) for i, p in enumerate(poses)]
     work = out / "blender"
+    _claim(work, spec_hash(spec))
     scene = scene_description(twin, look, work)
     settings = {**settings, "near": twin.near, "far": twin.far}
     car = twin.car
@@ -201,6 +194,17 @@ def _render_run(
     }
     write_json(out / "render_stats.json", stats)
     return stats
+
+
+def _claim(work: Path, digest: str) -> None:
+    """Frames left in ``work`` by an interrupted job are reused only for the same spec."""
+    stamp = work / "spec_hash.txt"
+    frames = work / "frames"
+    if frames.is_dir() and (not stamp.is_file() or stamp.read_text().strip() != digest):
+        log.info("%s holds frames of another configuration: rendering afresh", frames)
+        shutil.rmtree(frames)
+        (work / "worker.log").unlink(missing_ok=True)
+    atomic_write_text(stamp, digest + "\n")
 
 
 def _frame_times(frames_dir: Path) -> list[float]:

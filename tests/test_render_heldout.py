@@ -164,3 +164,19 @@ def test_job_writes_a_complete_heldout_run_and_resumes(tmp_path):
     assert (tmp_path / "twin_vs_blender.png").is_file()
     again = run(cfg, tmp_path)
     assert again["rendered"] == 0 and again["frames"] == 3
+
+
+def test_frames_of_another_configuration_are_not_reused(tmp_path):
+    from nser.render_heldout import _claim
+
+    frames = tmp_path / "frames"
+    frames.mkdir()
+    (frames / "000000.png").write_bytes(b"x")
+    _claim(tmp_path, "aaa")  # no stamp: unknown origin, rendered afresh
+    assert not frames.exists()
+    frames.mkdir()
+    (frames / "000000.png").write_bytes(b"x")
+    _claim(tmp_path, "aaa")  # same configuration: an interrupted render resumes
+    assert (frames / "000000.png").is_file()
+    _claim(tmp_path, "bbb")
+    assert not frames.exists() and (tmp_path / "spec_hash.txt").read_text().strip() == "bbb"
