@@ -405,6 +405,7 @@ class OlympeLink:
         steps += [
             ("stop the piloting interface", self.drone.stop_piloting),
             ("disconnect", self.drone.disconnect),
+            ("release Olympe's threads", self.drone.destroy),  # else they outlive the job
         ]
         for what, step in steps:
             try:
