@@ -303,6 +303,9 @@ def test_intrinsics_undistort_is_identity_without_lens():
     j = Intrinsics.from_calibration(cal)
     assert j.lens is cal and j.to_dict()["lens"]["dist"][0] == -0.2
     assert "lens" not in i.to_dict()
+    assert Intrinsics.from_dict(i.to_dict()) == i
+    back = Intrinsics.from_dict(j.to_dict())
+    assert back == j and back.lens == cal
     assert np.allclose(j.distort(j.undistort(pts)), pts, atol=1e-3)
     assert j.scaled(2).lens.width == 128
 

@@ -105,6 +105,21 @@ class Intrinsics:
             [(uv[:, 0] - self.cx) * z / self.f, (uv[:, 1] - self.cy) * z / self.f, z], 1
         )
 
+    @classmethod
+    def from_dict(cls, d: dict) -> Intrinsics:
+        """Inverse of :meth:`to_dict` (a run's ``meta.json`` intrinsics), the lens included."""
+        lens = None
+        if d.get("lens"):
+            from nser.geometry.calibration import from_matrix
+
+            ld = d["lens"]
+            lens = from_matrix(
+                ld["K"], ld["width"], ld["height"], ld.get("dist"), ld.get("source", "")
+            )
+        return cls(
+            int(d["width"]), int(d["height"]), float(d["f"]), float(d["cx"]), float(d["cy"]), lens
+        )
+
     def to_dict(self) -> dict:
         d = {"width": self.width, "height": self.height, "f": self.f, "cx": self.cx, "cy": self.cy}
         if self.lens is not None:
