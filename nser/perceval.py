@@ -23,7 +23,13 @@ from nser.core.errors import ConfigError
 from nser.core.io import atomic_write_bytes, atomic_write_text
 from nser.core.job import cli, to_container
 from nser.data.ground_truth import read_truth
-from nser.perception.evaluation import SegmenterPredictor, evaluate, worst_sheet
+from nser.perception.evaluation import (
+    KEYPOINT_THRESHOLD_PX,
+    MIN_GT_PIXELS,
+    SegmenterPredictor,
+    evaluate,
+    worst_sheet,
+)
 
 log = logging.getLogger(__name__)
 
@@ -56,7 +62,7 @@ def build_predictor(p: dict) -> SegmenterPredictor:
             device=device,
             mode=p.get("splitter_mode"),
         )
-    return SegmenterPredictor(seg, splitter)
+    return SegmenterPredictor(seg, splitter, float(p.get("min_car_pixels", 60)))
 
 
 def subsample(items: list, max_frames: int | None) -> list:
@@ -71,7 +77,10 @@ def subsample(items: list, max_frames: int | None) -> list:
 
 
 def run_evaluation(c: dict, out: Path, predictor=None) -> dict[str, Any]:
-    """The job's body; ``predictor`` replaces the configured perception (tests, other callers)."""
+    """The job's body: ``c["perceval"]`` (``source`` at least; the rest as in conf/perceval.yaml)
+    and ``c["perception"]``; ``predictor`` replaces the configured perception (tests, other
+    callers such as the pipeline's held-out stage). Writes per_frame.csv and worst_frames.png
+    into ``out``; returns the summary."""
     e = c["perceval"]
     if not e.get("source"):
         raise ConfigError(
@@ -86,6 +95,7 @@ def run_evaluation(c: dict, out: Path, predictor=None) -> dict[str, Any]:
         e.get("front_points"),
     )
     truths = subsample(truths, e.get("max_frames"))
+    Path(out).mkdir(parents=True, exist_ok=True)
     if predictor is None:
         predictor = build_predictor(c["perception"])
     from rich.progress import Progress
@@ -95,9 +105,9 @@ def run_evaluation(c: dict, out: Path, predictor=None) -> dict[str, Any]:
         ev = evaluate(
             truths,
             predictor,
-            min_gt_pixels=float(e["min_gt_pixels"]),
-            keypoint_threshold_px=float(e["keypoint_threshold_px"]),
-            worst=int(e["worst"]),
+            min_gt_pixels=float(e.get("min_gt_pixels", MIN_GT_PIXELS)),
+            keypoint_threshold_px=float(e.get("keypoint_threshold_px", KEYPOINT_THRESHOLD_PX)),
+            worst=int(e.get("worst", 12)),
             on_frame=lambda: bar.advance(task),
         )
     table = out / "per_frame.csv"

@@ -50,17 +50,24 @@ Predictor = Callable[[np.ndarray], Prediction | None]
 
 class SegmenterPredictor:
     """A segmenter (RGB → :class:`~nser.perception.yolo.Segmentation` or None), optionally
-    followed by the mask splitter: the learned teacher's perception, frame by frame."""
+    followed by the mask splitter: the learned teacher's perception, frame by frame. Like the
+    teacher, the splitter (and so the keypoints) runs only on masks of at least
+    ``min_car_pixels`` (at 640 px width); the mask itself is scored whatever its size."""
 
-    def __init__(self, segmenter: Callable, splitter: Any | None = None) -> None:
-        self.segmenter, self.splitter = segmenter, splitter
+    def __init__(
+        self, segmenter: Callable, splitter: Any | None = None, min_car_pixels: float = 60
+    ) -> None:
+        self.segmenter, self.splitter, self.min_car_pixels = segmenter, splitter, min_car_pixels
 
     def __call__(self, rgb: np.ndarray) -> Prediction | None:
         seg = self.segmenter(rgb)
         if seg is None or not np.asarray(seg.mask).any():
             return None
         mask = np.asarray(seg.mask) > 0
-        part = self.splitter.predict(rgb, mask) if self.splitter is not None else None
+        gate = max(4, int(round(self.min_car_pixels * pixel_scale(rgb.shape[1]) ** 2)))
+        part = None
+        if self.splitter is not None and int(mask.sum()) >= gate:
+            part = self.splitter.predict(rgb, mask)
         return Prediction(mask, float(seg.confidence), part, getattr(seg, "raw_mask", None))
 
 
