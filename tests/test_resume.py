@@ -376,3 +376,19 @@ def test_train_refuses_to_resume_another_training(tmp_path, capsys):
     # starting over is asked for explicitly
     assert run_in_process("train", out, *args, "model.lr=0.01", "trainer.resume=false") == 2
     assert "no_labels.csv" in capsys.readouterr().err
+
+
+def test_check_folder_records_refuses_and_replaces_an_empty_record(tmp_path):
+    from nser.core.errors import ConfigError
+    from nser.core.resume import check_folder, config_diff
+
+    a = {"camera": {"width": 160}, "goal": {"file": None}}
+    b = {"camera": {"width": 320}, "goal": {"file": None}}
+    assert check_folder(tmp_path, "job", a, has_results=False, hint="") == check_folder(
+        tmp_path, "job", a, has_results=True, hint=""
+    )
+    with pytest.raises(ConfigError, match=r"camera\.width: 160 → 320.*HINT"):
+        check_folder(tmp_path, "job", b, has_results=True, hint="HINT")
+    check_folder(tmp_path, "job", b, has_results=False, hint="")  # stopped before any result
+    check_folder(tmp_path, "job", b, has_results=True, hint="")
+    assert config_diff({"x": [1, 2]}, {"x": [1, 2], "y": 0}) == ["y: (absent) → 0"]

@@ -95,13 +95,17 @@ def check_folder(out: Path, job: str, material: Mapping, has_results: bool, hint
     """Refuse ``out`` when it holds results of another configuration; else record ``material``.
 
     ``has_results``: the folder already holds finished parts (a folder with parts and no record
-    was made before records were kept: its configuration is unknown, so it is refused too).
+    was made before records were kept: its configuration is unknown, so it is refused too; a
+    record without results, of a job that stopped early, is replaced).
     Returns the key."""
     key = config_key(material)
     f = Path(out) / RESUME_FILE
     if f.is_file():
         doc = read_json(f)
         if doc.get("key") == key:
+            return key
+        if not has_results:  # a record of a job that stopped before any result: nothing to mix
+            write_json(f, {"job": job, "key": key, "config": material})
             return key
         raise ConfigError(
             f"{out} holds {job} results made with another configuration "
