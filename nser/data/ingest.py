@@ -442,6 +442,10 @@ def import_source(i: dict, width: int, height: int, runs_dir: Path) -> dict:
         "yolo_weights_sha256": file_hash(i.get("yolo_weights")),
         "image_format": fmt,
         "jpeg_quality": int(i.get("jpeg_quality", 95)),
+        "fps": src.fps,
+        "gimbal_deg": float(i["gimbal_deg"]),
+        "altitude": None if i.get("altitude") is None else float(i["altitude"]),
+        "split": str(i.get("split", "train")),
     }
     h = spec_hash(spec)
     final = runs_dir / name
