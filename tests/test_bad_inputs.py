@@ -254,7 +254,14 @@ def test_every_shipped_configuration_is_valid():
     from inprocess import compose_job
     from omegaconf import OmegaConf
 
-    combos = [("evaluate", [f"controller={c}"]) for c in ("teacher", "classical", "student")]
+    from nser.core.job import CONF_DIR
+
+    conf = Path(CONF_DIR)
+    combos = [  # every option of every group the flight jobs use, as shipped
+        ("evaluate", [f"{g}={f.stem}"])
+        for g in ("sim", "camera", "drone", "controller", "perception", "flight", "backend")
+        for f in sorted((conf / g).glob("*.yaml"))
+    ]
     combos += [
         (j, [f"preset={p}"]) for j in ("generate", "label", "fly") for p in ("quick", "paper")
     ]
