@@ -2,7 +2,9 @@
 
 Writes one folder per run under ``<run dir>/runs/`` (format: :mod:`nser.data.runs`) and an
 ultralytics ``dataset.yaml`` over them. Each run is written atomically; a re-run skips complete
-runs and stops with a clear message on a damaged one. Runs are spread over worker processes.
+runs of the same configuration (spec and :func:`config_material`), regenerates damaged ones
+(said in the log) and refuses a folder made with another configuration. Runs are spread over
+worker processes.
 """
 
 from __future__ import annotations

@@ -5,7 +5,9 @@ RGB frames) over every frame of the source runs, in order, and writes the studen
 ``labels.csv`` (image, run, frame, cmd_roll, cmd_pitch, cmd_yaw, error_px); frames without a
 target are skipped. It also writes the command-bounds table of what it labelled (paper Table 1):
 ``bounds.json`` and ``bounds.md``. Each run's labels are written atomically to
-``runs/<run>.csv``, so an interrupted job resumes.
+``runs/<run>.csv`` (then ``runs/<run>.json``, the source run's identity), so an interrupted job
+resumes: only into a folder labelled with the same configuration (``resume.json``, see
+:mod:`nser.core.resume`); a source run changed since is labelled again, a damaged one refused.
 """
 
 from __future__ import annotations
