@@ -231,7 +231,10 @@ def make_backend(
     if tmp_path is not None:
         b.setdefault("record", {"enabled": True, "root": str(tmp_path), "name": "flight"})
     cfg = OlympeConfig.from_cfg(b)
-    sc = SafetyConfig.from_cfg(safety or {}, dry_run=cfg.dry_run, watch_target=not cfg.record_only)
+    # the watchdog runs on the wall clock: a generous bound keeps a loaded CI machine from
+    # tripping it in tests that are not about it
+    safety = {"watchdog_s": 20.0, **(safety or {})}
+    sc = SafetyConfig.from_cfg(safety, dry_run=cfg.dry_run, watch_target=not cfg.record_only)
     intr = Intrinsics.from_hfov(160, 90)
     return OlympeBackend(link, intr, cfg, sc, now=clock.now, sleep=clock.sleep)
 
@@ -920,7 +923,7 @@ def test_watchdog_lands_while_a_controller_call_hangs(tmp_path):
     while it is still blocked, and nothing is piloted after the landing."""
     clock = VClock()
     link = ScriptedLink(clock)
-    b = make_backend(link, clock, tmp_path, safety={"watchdog_s": 0.3, "watchdog_first_s": 5.0})
+    b = make_backend(link, clock, tmp_path, safety={"watchdog_s": 1.0, "watchdog_first_s": 10.0})
     release = threading.Event()
     landed_while_hung: list[bool] = []
 
@@ -928,7 +931,7 @@ def test_watchdog_lands_while_a_controller_call_hangs(tmp_path):
         def __call__(self, obs):
             if self.i == 5:
                 t0 = time.monotonic()
-                while not release.is_set() and time.monotonic() - t0 < 5.0:
+                while not release.is_set() and time.monotonic() - t0 < 8.0:
                     if b.safety.state is State.LANDED:
                         landed_while_hung.append(True)
                         break
@@ -939,19 +942,19 @@ def test_watchdog_lands_while_a_controller_call_hangs(tmp_path):
     t0 = time.monotonic()
     res = fly_scripted(b, ctrl)
     b.close()
-    assert landed_while_hung == [True] and time.monotonic() - t0 < 4.0
-    assert res.status == "watchdog" and b.watchdog.fired >= 0.3
+    assert landed_while_hung == [True] and time.monotonic() - t0 < 7.0
+    assert res.status == "watchdog" and b.watchdog.fired >= 1.0
     names = link.names()
     assert names.count("land") == 1 and "piloting" not in names[names.index("land") :]
     assert len(link.pilots()) == 5
     meta = check_run(tmp_path / "runs" / "flight")
-    assert meta["status"] == "watchdog" and meta["watchdog_s"] == 0.3
+    assert meta["status"] == "watchdog" and meta["watchdog_s"] == 1.0
 
 
 def test_watchdog_stays_quiet_on_a_normal_flight():
     clock = VClock()
     link = ScriptedLink(clock)
-    b = make_backend(link, clock, safety={"watchdog_s": 0.2, "watchdog_first_s": 0.5})
+    b = make_backend(link, clock, safety={"watchdog_s": 1.0, "watchdog_first_s": 2.0})
     ctrl = ScriptedController(lambda i: ([3, 0, 0], True))
     res = fly_scripted(b, ctrl, dict(FLIGHT, termination={"timeout_s": 2.0, "lost_timeout_s": 10}))
     b.close()

@@ -302,7 +302,7 @@ def backend(fake: FakeDrone, **b) -> tuple[OlympeBackend, Clock]:
     cfg = OlympeConfig.from_cfg(
         {"address": "10.202.0.1", "confirm": False, "gimbal_settle_s": 0.1, **b}
     )
-    sc = SafetyConfig(dry_run=cfg.dry_run)
+    sc = SafetyConfig(dry_run=cfg.dry_run, watchdog_s=20.0)  # wall clock: generous under load
     link = OlympeLink(cfg.address, cfg.connect_retries, cfg.connect_timeout_s)
     # the first frame arrives once play() has registered the callback
     fake.pdraw.play.side_effect = lambda *a, **k: True
