@@ -450,6 +450,21 @@ def test_evaluation_measures_a_known_degradation(outside_data, tmp_path):
     )
 
 
+def test_coco_import_keeps_outlines_and_box_only_frames(outside_data, tmp_path):
+    cfg = ingest_cfg(outside_data["folder"], labels=str(outside_data["root"] / "coco.json"))
+    run = Path(import_source(cfg, W, H, tmp_path / "runs")["run"])
+    assert len(list((run / "masks").glob("*.png"))) == len(POSES) - 1
+    boxes = pd.read_csv(run / "boxes.csv")
+    assert boxes["image"].tolist() == ["000002.jpg"]  # the box-only COCO frame
+    assert "car_pixels" not in pd.read_csv(run / "frames.csv").columns  # not known everywhere
+    truths = read_truth(run)
+    assert len(truths) == len(POSES) and sum(t.has_mask for t in truths) == len(POSES) - 1
+    fit = FrameFit.make(SRC_W, SRC_H, W, H, "crop")
+    true = fit.apply(outside_data["masks"]["IMG_3"].astype(np.uint8), nearest=True) > 0
+    np.testing.assert_allclose(truths[2].box, mask_box(true), atol=1.5)
+    assert truths[1].has_mask  # the RLE frame: its mask warped like the frame
+
+
 def test_segmenter_and_splitter_give_ordered_keypoints(outside_data):
     """The learned teacher's path (segmenter → splitter → keypoints), with an untrained splitter:
     its keypoints exist and are scored against the true parts (the truth's own front points)."""
@@ -511,6 +526,9 @@ def test_imported_run_goes_through_annotate_label_and_perceval(outside_data, tmp
     assert res["written"] == len(POSES)
     part = cv2.imread(str(run / "parts" / "000000.png"), cv2.IMREAD_UNCHANGED)
     assert (part == PART_FRONT).sum() > 0
+    from nser.data.splitter_data import index_frames
+
+    assert len(index_frames([run])) == len(POSES)  # the splitter trains on it like a twin run
     # label: the teacher on the annotated parts (oracle perception reads parts/)
     with _compose(
         "label",

@@ -497,6 +497,9 @@ def import_source(i: dict, width: int, height: int, runs_dir: Path) -> dict:
                 f"ingest.source={str(src.path)!r}: no frame kept (it holds {src.frames} frames; "
                 f"ingest.start={start}, ingest.stride={stride}); lower ingest.start."
             )
+        if any("car_pixels" not in r for r in writer.rows):  # a partial column reads as NaN
+            for r in writer.rows:
+                r.pop("car_pixels", None)
         if boxes:
             from nser.data.ground_truth import BOXES_CSV
 
