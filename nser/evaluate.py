@@ -218,21 +218,10 @@ def run(cfg: DictConfig, out: Path) -> dict:
     c = from_checkpoint(to_container(cfg), _task_overrides())
     from nser.training.tracking import write_resolved_config
 
-    validate_config(c)  # again: the sim/camera a checkpoint's run brought
+    validate_config(c)  # again (poses known, counts, ...): the sim/camera a checkpoint brought
     e = c["eval"]
     poses = list(e["poses"])
-    unknown = [p for p in poses if p not in c["sim"]["poses"]]
-    if unknown:
-        raise ConfigError(
-            f"eval.poses has unknown poses {unknown}; known poses: {', '.join(c['sim']['poses'])}."
-        )
-    if int(e["runs_per_pose"]) < 1:
-        raise ConfigError(f"eval.runs_per_pose={e['runs_per_pose']!r} must be >= 1.")
     offset = int(e.get("run_offset", 0) or 0)
-    if offset < 0:
-        raise ConfigError(f"eval.run_offset={offset} must be >= 0 (the first run index of a part).")
-    if len(set(poses)) != len(poses):
-        raise ConfigError(f"eval.poses={poses} names a pose twice; list each pose once.")
     flights_dir = out / "flights"
     check_folder(
         out,
