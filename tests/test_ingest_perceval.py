@@ -249,23 +249,51 @@ def test_video_becomes_a_run_with_stride_and_assumed_field_of_view(outside_data,
     assert img.shape == (H, W, 3) and abs(int(img[90, 5].mean()) - 114) < 8  # letterbox pad
 
 
-def test_distortion_is_removed_on_import(outside_data, tmp_path):
+def test_distortion_is_removed_on_import(tmp_path):
+    """A square seen through a barrel lens (and a slightly taller pixel) comes back square and in
+    place, and its distorted outline given as a label lands on it."""
+    from nser.geometry.calibration import load_calibration
+
     calib = tmp_path / "cam.yaml"
     calib.write_text(
-        f"K: [[349.2, 0, 200], [0, 351.0, 135], [0, 0, 1]]\ndist: [-0.2, 0.05, 0, 0, 0]\nwidth: {SRC_W}\nheight: {SRC_H}\n"
+        f"K: [[349.2, 0, 200], [0, 351.0, 135], [0, 0, 1]]\ndist: [-0.25, 0.06, 0.001, 0, 0]\n"
+        f"width: {SRC_W}\nheight: {SRC_H}\n"
     )
-    meta = _meta(
-        Path(
-            import_source(
-                ingest_cfg(outside_data["folder"], calibration=str(calib), max_frames=2),
-                W,
-                H,
-                tmp_path / "r",
-            )["run"]
-        )
+    cal = load_calibration(calib)
+    ideal = np.zeros((SRC_H, SRC_W), np.uint8)
+    ideal[40:110, 50:130] = 255  # off-centre, where the lens bends most
+    u, v = np.meshgrid(np.arange(SRC_W) + 0.5, np.arange(SRC_H) + 0.5)
+    at = cal.undistort(np.stack([u.ravel(), v.ravel()], 1)) - 0.5  # each real pixel's ideal point
+    real = cv2.remap(
+        ideal,
+        at[:, 0].reshape(u.shape).astype(np.float32),
+        at[:, 1].reshape(u.shape).astype(np.float32),
+        cv2.INTER_LINEAR,
     )
-    assert meta["undistorted"] and meta["n_frames"] == 2
-    assert meta["intrinsics"]["f"] == pytest.approx(349.2 * 0.8)  # the ideal pinhole keeps fx
+    folder = tmp_path / "lens"
+    folder.mkdir()
+    cv2.imwrite(str(folder / "a.png"), cv2.merge([real] * 3))
+    cs, _ = cv2.findContours(
+        (real > 127).astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE
+    )
+    poly = (cs[0].reshape(-1, 2) + 0.5) / [SRC_W, SRC_H]
+    (tmp_path / "lab").mkdir()
+    (tmp_path / "lab" / "a.txt").write_text(
+        "0 " + " ".join(f"{x:.6f}" for x in poly.ravel()) + "\n"
+    )
+    cfg = ingest_cfg(
+        folder, calibration=str(calib), labels=str(tmp_path / "lab"), image_format="png"
+    )
+    run = Path(import_source(cfg, W, H, tmp_path / "r")["run"])
+    meta = _meta(run)
+    assert meta["undistorted"] and meta["intrinsics"]["f"] == pytest.approx(349.2 * 0.8)  # fx kept
+    want = FrameFit.make(SRC_W, SRC_H, W, H, "crop").apply(ideal, nearest=True) > 127
+    got = cv2.imread(str(run / "images" / "000000.png"), cv2.IMREAD_GRAYSCALE) > 127
+    lab = cv2.imread(str(run / "masks" / "000000.png"), cv2.IMREAD_UNCHANGED) > 0
+    for m in (got, lab):
+        assert (m & want).sum() / (m | want).sum() > 0.98
+    raw = FrameFit.make(SRC_W, SRC_H, W, H, "crop").apply(real, nearest=True) > 127
+    assert (raw & want).sum() / (raw | want).sum() < 0.9  # the lens did move it
 
 
 def test_bad_sources_are_clear_errors(outside_data, tmp_path):

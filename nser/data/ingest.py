@@ -141,13 +141,20 @@ def source_calibration(calib: Calibration, width: int, height: int) -> Calibrati
 
 
 class Undistorter:
-    """Remaps frames of a calibrated camera onto its ideal square-pixel pinhole (f = fx)."""
+    """Remaps frames of a calibrated camera onto its ideal square-pixel pinhole (f = fx, the same
+    principal point), in the project's continuous pixel convention like
+    :meth:`Calibration.undistort`, so frames and label points move alike."""
 
     def __init__(self, calib: Calibration) -> None:
         self.calib = calib
-        ideal = np.array([[calib.fx, 0, calib.cx], [0, calib.fx, calib.cy], [0, 0, 1.0]])
-        self.maps = cv2.initUndistortRectifyMap(
-            calib.K, calib.D, None, ideal, (calib.width, calib.height), cv2.CV_32FC1
+        w, h = calib.width, calib.height
+        u, v = np.meshgrid(
+            np.arange(w, dtype=np.float64) + 0.5, np.arange(h, dtype=np.float64) + 0.5
+        )
+        src = calib.distort(np.stack([u.ravel(), v.ravel()], axis=1)) - 0.5  # → pixel indices
+        self.maps = (
+            src[:, 0].reshape(h, w).astype(np.float32),
+            src[:, 1].reshape(h, w).astype(np.float32),
         )
 
     def image(self, img: np.ndarray, nearest: bool = False) -> np.ndarray:
