@@ -33,6 +33,19 @@ from nser.perception.evaluation import (
 
 log = logging.getLogger(__name__)
 
+# the per-frame figures summary.json repeats (per_frame.csv has every column)
+PER_FRAME_KEYS = (
+    "frame",
+    "car",
+    "ignored",
+    "detected",
+    "confidence",
+    "box_iou",
+    "mask_iou",
+    "corner_error_px",
+    "keypoint_error_px",
+)
+
 
 def build_predictor(p: dict) -> SegmenterPredictor:
     """The perception under test from the ``perception`` group (learned only)."""
@@ -139,6 +152,7 @@ def run_evaluation(c: dict, out: Path, predictor=None) -> dict[str, Any]:
         "per_frame_csv": str(table),
         "worst_frames_png": str(sheet_path) if sheet_path else None,
         "objective": s["mask_iou"] if s["mask_iou"] is not None else s["box_iou"],
+        "per_frame": [{k: r[k] for k in PER_FRAME_KEYS} for r in ev.rows],
     }
 
 

@@ -590,6 +590,7 @@ def test_imported_run_goes_through_annotate_label_and_perceval(outside_data, tmp
     assert s["detection_rate"] == 1.0 and s["mask_iou"] == pytest.approx(1.0)
     assert s["keypoint_frames"] >= len(POSES) - 2 and s["keypoint_error_px"] == pytest.approx(0.0)
     assert s["keypoint_within_rate"] == 1.0
+    assert len(s["per_frame"]) == len(POSES) and s["per_frame"][0]["mask_iou"] == pytest.approx(1.0)
     assert (tmp_path / "pe" / "per_frame.csv").is_file() and (
         tmp_path / "pe" / "worst_frames.png"
     ).is_file()
