@@ -430,3 +430,14 @@ def test_shifted_twin_applies_its_appearance(sim_cfg, camera_cfg):
             return np.abs(np.diff(im.astype(int), axis=1)).mean()
 
         assert rough(a.rgb) > rough(b.rgb)
+
+
+def test_job_config_check_names_bad_scene_files(sim_cfg, camera_cfg, tmp_path):
+    """Every job checks the scene files at its start (nser.core.schema), before any work."""
+    from nser.core.schema import validate_config
+
+    cfg = {"sim": copy.deepcopy(sim_cfg), "camera": dict(camera_cfg)}
+    validate_config(cfg)  # the default scene: nothing to read
+    cfg["camera"]["calibration"] = str(tmp_path / "none.yaml")
+    with pytest.raises(ConfigError, match="camera.calibration=.*does not exist"):
+        validate_config(cfg)

@@ -345,7 +345,39 @@ def _check_dynamics(cfg: Mapping) -> Iterator[str]:
             yield str(exc).rstrip(".")
 
 
-CHECKS: list[Check] = [_check_far_near, _check_val_runs, _check_poses, _check_dynamics]
+def _check_scene(cfg: Mapping) -> Iterator[str]:
+    """The user's scene files (target mesh, floor/wall photos, calibration) by the twin's reader;
+    only where such a file is named, so the default scene costs nothing here."""
+    sim, camera = _get(cfg, "sim"), _get(cfg, "camera")
+    if not (isinstance(sim, Mapping) and isinstance(camera, Mapping)):
+        return
+    named = [
+        _get(cfg, k)
+        for k in (
+            "sim.target.mesh",
+            "sim.floor.image",
+            "sim.walls.image",
+            "sim.randomize.floor_images",
+            "camera.calibration",
+        )
+    ]
+    if not any(v not in (_ABSENT, None, "", []) for v in named):
+        return
+    from nser.sim.twin import check_scene
+
+    try:
+        check_scene(sim, camera)
+    except ConfigError as exc:
+        yield str(exc).rstrip(".")
+
+
+CHECKS: list[Check] = [
+    _check_far_near,
+    _check_val_runs,
+    _check_poses,
+    _check_dynamics,
+    _check_scene,
+]
 
 
 def register(rules: Mapping[str, Rule] = (), checks: Sequence[Check] = ()) -> None:
