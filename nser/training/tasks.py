@@ -45,6 +45,21 @@ def held_out_frames(runs: list[Path], max_frames: int, min_pixels: int = 60):
         yield cv2.cvtColor(cv2.imread(str(img)), cv2.COLOR_BGR2RGB), p
 
 
+def held_out_truths(runs: list[Path], max_frames: int, min_pixels: int = 60) -> list:
+    """Ground truth of val-run frames with a visible car, evenly subsampled (as
+    :func:`held_out_frames`, for :func:`nser.perception.evaluation.evaluate`)."""
+    from nser.data.ground_truth import read_run
+
+    items = [t for run in runs for t in read_run(run)]
+    step = max(1, len(items) // max(1, max_frames))
+    keep = []
+    for t in items[::step][:max_frames]:
+        m = cv2.imread(str(t.mask_path), cv2.IMREAD_UNCHANGED) if t.mask_path else None
+        if m is not None and int((m > 0).sum()) >= min_pixels:
+            keep.append(t)
+    return keep
+
+
 def evaluate_segmenter(
     weights: str,
     root: str | Path,
@@ -54,27 +69,26 @@ def evaluate_segmenter(
     refine: Mapping[str, Any] | None = None,
 ) -> dict[str, Any]:
     """Car-mask IoU of the YOLO wrapper on held-out twin frames (a miss counts as IoU 0), with
-    its mask refinement (``refine``: radius, eps) and, beside it, of ultralytics' own masks."""
-    from nser.perception.yolo import YoloSegmenter, mask_iou, refine_kwargs
+    its mask refinement (``refine``: radius, eps) and, beside it, of ultralytics' own masks;
+    measured by the perception evaluation (:mod:`nser.perception.evaluation`)."""
+    from nser.perception.evaluation import SegmenterPredictor, evaluate
+    from nser.perception.yolo import YoloSegmenter, refine_kwargs
 
     seg = YoloSegmenter(weights, imgsz=imgsz, conf=conf, **refine_kwargs(refine))
-    ious, raw, hits = [], [], 0
-    for rgb, part in held_out_frames(val_runs(root), max_frames):
-        r = seg(rgb)
-        hits += r is not None
-        ious.append(mask_iou(r.mask, part > 0) if r is not None else 0.0)
-        raw_mask = None if r is None else (r.mask if r.raw_mask is None else r.raw_mask)
-        raw.append(mask_iou(raw_mask, part > 0) if raw_mask is not None else 0.0)
-    if not ious:
+    truths = held_out_truths(val_runs(root), max_frames)
+    if not truths:
         raise DataError(
             f"no held-out frame with a visible car under {root}; generate val runs (generate.val_runs > 0)."
         )
+    s = evaluate(truths, SegmenterPredictor(seg), scale_to_width=False, worst=0).summary
     return {
-        "mask_iou": float(np.mean(ious)),
-        "mask_iou_detected": float(np.mean([i for i in ious if i > 0])) if hits else 0.0,
-        "mask_iou_unrefined": float(np.mean(raw)),
-        "detection_rate": hits / len(ious),
-        "frames": len(ious),
+        "mask_iou": s["mask_iou"],
+        "mask_iou_detected": s["mask_iou_detected"] or 0.0,
+        "mask_iou_unrefined": s["mask_iou_unrefined"],
+        "detection_rate": s["detection_rate"],
+        "box_iou": s["box_iou"],
+        "corner_error_px": s["corner_error_px"],
+        "frames": s["car_frames"],
     }
 
 
