@@ -281,7 +281,8 @@ def generate_run(
     t0 = time.perf_counter()
     rng = np.random.default_rng(spec["seed"])
     carpet = None
-    if spec["randomize_carpet"]:
+    # a new carpet seed per run; with sim.randomize (sim=twin_random) it seeds the run's scene
+    if spec["randomize_carpet"] or (cfg["sim"] or {}).get("randomize"):
         carpet = (str(rng.choice(CARPET_STYLES)), int(rng.integers(0, 1000)))
     twin = _twin(cfg["sim"], cfg["camera"], spec["quality"], carpet, spec["distractors"])
     twin.set_gimbal(spec["gimbal_deg"])

@@ -1,6 +1,6 @@
 # Domain randomisation of scenes and sensor (nser/sim/randomize.py, nser/sim/appearance.py).
-# One scene draw per twin from sim.seed and carpet.seed: with python -m nser.generate set
-# generate.randomize_carpet=true, which gives every run its own carpet seed, so its own scene.
+# One scene draw per twin from sim.seed and carpet.seed; python -m nser.generate gives every run
+# its own carpet seed here (as with generate.randomize_carpet=true), so its own scene.
 # Per frame: the sensor effects under appearance.random (seeded by the view).
 defaults:
   - twin
