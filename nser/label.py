@@ -128,9 +128,7 @@ def label_run(run: Path, c: dict, goals: _Goals, meta: dict | None = None) -> pd
         raise DataError(
             f"{run}/meta.json has no intrinsics; the run format needs them (width, height, f, cx, cy)."
         )
-    intr = Intrinsics(
-        int(it["width"]), int(it["height"]), float(it["f"]), float(it["cx"]), float(it["cy"])
-    )
+    intr = Intrinsics.from_dict(it)  # with the calibrated lens a run was rendered with, if any
     gimbal = float(meta.get("gimbal_deg", c["flight"]["gimbal_deg"]))
     perception = build_perception(c["perception"], intr)
     if c["perception"]["name"] == "oracle" and not (run / "parts").is_dir():
