@@ -635,7 +635,7 @@ def untrained_weights(tmp_path_factory):
 
 def test_yolo_masks_on_import_are_not_ground_truth(outside_data, untrained_weights, tmp_path):
     cfg = ingest_cfg(
-        outside_data["folder"], yolo_weights=str(untrained_weights), yolo_imgsz=160, max_frames=2
+        outside_data["folder"], yolo_weights=str(untrained_weights), yolo_imgsz=64, max_frames=2
     )
     run = Path(import_source(cfg, W, H, tmp_path / "runs")["run"])
     assert _meta(run)["masks_from"] == "yolo" and len(list((run / "masks").glob("*.png"))) == 2
@@ -662,7 +662,7 @@ def test_perceval_job_scores_an_untrained_yolo_and_refuses_the_oracle(
             f"perceval.source={outside_data['folder']}",
             f"perceval.labels={outside_data['root'] / 'coco.json'}",
             f"perception.yolo_weights={weights}",
-            "perception.imgsz=160",
+            "perception.imgsz=64",
             "perceval.progress=false",
         ],
     ) as c:
