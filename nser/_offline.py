@@ -6,11 +6,14 @@ auto-install missing packages; albumentations checks for updates. None of it is 
 
 from __future__ import annotations
 
+import configparser
+import netrc
 import os
 import shutil
 from pathlib import Path
 
 _DONE = False
+WANDB_MODE_SET_HERE = False  # True when ensure_offline() chose WANDB_MODE (not the user)
 
 
 def config_dir() -> Path:
@@ -41,6 +44,43 @@ def _install_font(cfg: Path) -> None:
         os.replace(tmp, target)
 
 
+def wandb_credentials() -> str | None:
+    """Where wandb's API key would come from, without reading it out or using the network: the
+    ``WANDB_API_KEY`` variable, a netrc entry for the wandb host (``wandb login`` writes
+    ``~/.netrc``; ``NETRC`` names another file), or an ``api_key`` in a wandb settings file
+    (``$WANDB_CONFIG_DIR/settings`` or ``~/.config/wandb/settings``). None: no credentials."""
+    if os.environ.get("WANDB_API_KEY"):
+        return "WANDB_API_KEY"
+    base = os.environ.get("WANDB_BASE_URL", "https://api.wandb.ai")
+    host = base.split("//")[-1].split("/")[0].split(":")[0]
+    rc = Path(os.environ.get("NETRC") or Path.home() / ".netrc").expanduser()
+    try:
+        if rc.is_file() and netrc.netrc(str(rc)).authenticators(host) is not None:
+            return f"{rc} ({host})"
+    except (OSError, netrc.NetrcParseError):
+        pass
+    cfg_dir = os.environ.get("WANDB_CONFIG_DIR") or Path.home() / ".config" / "wandb"
+    for settings in (Path(cfg_dir) / "settings", Path.cwd() / "wandb" / "settings"):
+        parser = configparser.ConfigParser()
+        try:
+            parser.read(settings)
+        except (OSError, configparser.Error):
+            continue
+        if parser.has_option("default", "api_key") and parser.get("default", "api_key").strip():
+            return str(settings)
+    return None
+
+
+def default_wandb_mode() -> None:
+    """``WANDB_MODE=offline`` unless the user chose a mode or has wandb credentials
+    (``logger.wandb.mode=auto`` looks again when a run starts: nser.training.tracking)."""
+    global WANDB_MODE_SET_HERE
+    WANDB_MODE_SET_HERE = False
+    if "WANDB_MODE" not in os.environ and wandb_credentials() is None:
+        os.environ["WANDB_MODE"] = "offline"
+        WANDB_MODE_SET_HERE = True
+
+
 def ensure_offline() -> None:
     """Set the environment variables that keep every library offline (idempotent)."""
     global _DONE
@@ -58,8 +98,7 @@ def ensure_offline() -> None:
     os.environ["YOLO_VERBOSE"] = os.environ.get("YOLO_VERBOSE", "false")
     os.environ["NO_ALBUMENTATIONS_UPDATE"] = "1"
     os.environ["HF_HUB_OFFLINE"] = "1"
-    if not os.environ.get("WANDB_API_KEY"):
-        os.environ.setdefault("WANDB_MODE", "offline")
+    default_wandb_mode()
     os.environ.setdefault("WANDB_SILENT", "true")
     os.environ.setdefault("MPLBACKEND", "Agg")
     _install_font(cfg)

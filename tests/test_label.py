@@ -121,7 +121,7 @@ def test_label_needs_a_source(tmp_path):
 
 
 STUDENT = [
-    "trainer.progress_bar=false",
+    "trainer.enable_progress_bar=false",
     "data.image_size=64",
     "data.copies=1",
     "data.batch_size=8",

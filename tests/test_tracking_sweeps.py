@@ -6,6 +6,7 @@ Everything is tiny (32² student frames, 1 epoch, 160×90 flights, 1 run a pose)
 from __future__ import annotations
 
 import json
+import os
 import shutil
 from pathlib import Path
 
@@ -42,7 +43,7 @@ def student_args(table: Path) -> list[str]:
         "data.num_workers=0",
         "data.copies=1",
         "trainer.max_epochs=1",
-        "trainer.progress_bar=false",
+        "trainer.enable_progress_bar=false",
     ]
 
 
@@ -91,9 +92,7 @@ def test_wandb_offline_run_records_config_commit_and_metrics(wandb_run):
 def test_wandb_mode_and_logger_errors(monkeypatch, tmp_path):
     from nser.training import tracking
 
-    monkeypatch.delenv("WANDB_API_KEY", raising=False)
-    monkeypatch.delenv("WANDB_MODE", raising=False)
-    monkeypatch.setenv("HOME", str(tmp_path))  # no ~/.netrc
+    _no_wandb_env(monkeypatch, tmp_path)  # no key, no ~/.netrc, no settings file
     assert tracking.wandb_mode("auto") == "offline"
     monkeypatch.setenv("WANDB_API_KEY", "x" * 40)
     assert tracking.wandb_mode("auto") == "online"
@@ -104,8 +103,72 @@ def test_wandb_mode_and_logger_errors(monkeypatch, tmp_path):
         tracking.build_loggers({"x": {"kind": "mlflow"}}, tmp_path, "t", {})
 
 
-def test_yolo_epochs_go_through_the_same_loggers(tmp_path):
-    """ultralytics' epochs land in nser's loggers (here the csv logger) via a trainer callback."""
+def _no_wandb_env(monkeypatch, home: Path) -> None:
+    for var in ("WANDB_API_KEY", "WANDB_MODE", "WANDB_BASE_URL", "WANDB_CONFIG_DIR", "NETRC"):
+        monkeypatch.delenv(var, raising=False)
+    monkeypatch.setenv("HOME", str(home))
+    monkeypatch.chdir(home)
+
+
+def test_wandb_auto_is_online_with_a_netrc_login_and_no_api_key(monkeypatch, tmp_path, caplog):
+    """`wandb login` leaves a netrc entry: auto resolves online (nothing contacted), although
+    `import nser` ran without credentials and chose WANDB_MODE=offline itself."""
+    import logging
+
+    from nser import _offline
+    from nser.training import tracking
+
+    _no_wandb_env(monkeypatch, tmp_path)
+    monkeypatch.setattr(_offline, "WANDB_MODE_SET_HERE", True)
+    monkeypatch.setenv("WANDB_MODE", "offline")  # as nser's import set it
+    (tmp_path / ".netrc").write_text("machine api.wandb.ai\n  login user\n  password " + "k" * 40)
+    (tmp_path / ".netrc").chmod(0o600)
+    with caplog.at_level(logging.INFO, logger="nser.training.tracking"):
+        assert tracking.wandb_mode("auto") == "online"
+    assert [r.getMessage() for r in caplog.records] == [
+        f"logger.wandb.mode=auto -> online (wandb credentials in {tmp_path / '.netrc'} (api.wandb.ai))"
+    ]
+    # another host's entry is not a wandb login
+    monkeypatch.setenv("WANDB_BASE_URL", "https://wandb.example.org")
+    assert tracking.wandb_mode("auto") == "offline"
+    monkeypatch.delenv("WANDB_BASE_URL")
+    # a mode the user set wins over the credentials
+    monkeypatch.setattr(_offline, "WANDB_MODE_SET_HERE", False)
+    assert tracking.wandb_mode("auto") == "offline"
+
+
+def test_wandb_auto_reads_a_settings_file_and_import_keeps_the_users_choice(monkeypatch, tmp_path):
+    from nser import _offline
+    from nser.training import tracking
+
+    _no_wandb_env(monkeypatch, tmp_path)
+    monkeypatch.setattr(_offline, "WANDB_MODE_SET_HERE", True)
+    assert _offline.wandb_credentials() is None and tracking.wandb_mode("auto") == "offline"
+    settings = tmp_path / ".config" / "wandb" / "settings"
+    settings.parent.mkdir(parents=True)
+    settings.write_text("[default]\nentity = me\n")  # no key: still no credentials
+    assert _offline.wandb_credentials() is None
+    settings.write_text("[default]\napi_key = " + "k" * 40 + "\n")
+    assert _offline.wandb_credentials() == str(settings)
+    assert tracking.wandb_mode("auto") == "online"
+    # import nser sets WANDB_MODE=offline only without credentials and without a user choice
+    monkeypatch.delenv("WANDB_MODE", raising=False)
+    _offline.default_wandb_mode()
+    assert "WANDB_MODE" not in os.environ and _offline.WANDB_MODE_SET_HERE is False
+    settings.unlink()
+    _offline.default_wandb_mode()
+    assert os.environ["WANDB_MODE"] == "offline" and _offline.WANDB_MODE_SET_HERE is True
+    monkeypatch.setenv("WANDB_MODE", "online")  # the user's
+    _offline.default_wandb_mode()
+    assert os.environ["WANDB_MODE"] == "online" and _offline.WANDB_MODE_SET_HERE is False
+
+
+def test_yolo_epochs_go_through_the_same_loggers(tmp_path, caplog):
+    """ultralytics' epochs land in nser's loggers (here the csv logger) via a trainer callback,
+    and each epoch is one progress line in the log although YOLO_VERBOSE=false."""
+    import logging
+    import os
+
     import cv2
     import numpy as np
     from lightning.pytorch.loggers import CSVLogger
@@ -138,8 +201,17 @@ def test_yolo_epochs_go_through_the_same_loggers(tmp_path):
     )
     lg = CSVLogger(str(tmp_path / "out"), name="csv", version="")
     y = {"imgsz": 64, "epochs": 2, "batch": 4, "workers": 0, "mosaic": 0.0, "resume": False}
-    train_yolo(data, tmp_path / "out", y, loggers=[lg])
+    assert os.environ["YOLO_VERBOSE"] == "false"
+    with caplog.at_level(logging.INFO, logger="nser.training.tracking"):
+        train_yolo(data, tmp_path / "out", y, loggers=[lg])
     finish_loggers([lg])
+    lines = [r.getMessage() for r in caplog.records if r.getMessage().startswith("YOLO ")]
+    assert [line.split(":")[0] for line in lines] == [
+        "YOLO epoch 1/2",
+        "YOLO epoch 2/2",
+        "YOLO best.pt",
+    ]
+    assert "train box_loss " in lines[0] and "val mask mAP50 " in lines[0] and "left" in lines[0]
     import pandas as pd
 
     df = pd.read_csv(tmp_path / "out" / "csv" / "metrics.csv")

@@ -97,7 +97,7 @@ def test_splitter_experiment_trains_and_evaluates(tiny_data, tmp_path):
         "model.roi_size=32",
         "data.batch_size=4",
         "data.num_workers=0",
-        "trainer.progress_bar=false",
+        "trainer.enable_progress_bar=false",
         f"hydra.run.dir={out}",
     ]
     res = run_job("train", *args)
@@ -112,7 +112,7 @@ def test_splitter_experiment_trains_and_evaluates(tiny_data, tmp_path):
         "train",
         *args[:-2],
         "trainer.max_epochs=3",
-        "trainer.progress_bar=false",
+        "trainer.enable_progress_bar=false",
         f"hydra.run.dir={out}",
     )
     assert res.returncode == 0, res.stderr[-3000:]

@@ -1,7 +1,7 @@
 # @package _global_
 # Fine-tune a sim-pretrained student on real flights (or on the twin's honest stand-in for them)
 defaults:
-  - student_pretrain_sim
+  - /experiment_base/student
   - _self_
 experiment_name: student_finetune_real
 data:

@@ -1,26 +1,7 @@
 # @package _global_
 # The student on teacher labels from twin flights (nser.generate controller=teacher → nser.label)
-task: student
+defaults:
+  - /experiment_base/student
+  - _self_
 experiment_name: student_pretrain_sim
-data:
-  labels: [data/labels/default/labels.csv]   # label tables from python -m nser.label
-  val_labels: null         # null: split the runs of `labels` (val_fraction); or separate tables
-  bounds: computed         # computed (min/max of the labels, as the paper derived Table 1) | sim | real
-  frame_stride: 1          # keep every n-th frame of each run
-  val_fraction: 0.15       # by run: frames of one run never on both sides
-  batch_size: 32
-  num_workers: 2
-  copies: 4                # ×5 augmentation: 4 augmented copies + the original, redrawn every epoch
-  hflip: 0.5               # probability of a left-right mirrored item, its command mirrored (not
-                           #   the paper's: preset=paper sets 0); README "Teacher-labelling and the student"
-  image_size: 224
-model:
-  arch: student            # student (the paper's, 1,715,843 params) | student_fast
-  lr: 1.0e-3
-  weight_decay: 0.0
-  lr_schedule: cosine      # cosine (to 5 % over trainer.max_epochs) | constant (the paper's, preset=paper)
-init_checkpoint: null      # start from this student checkpoint (fine-tuning)
-early_stopping: {enabled: true, patience: 3, min_delta: 1.0e-4}
-trainer:
-  max_epochs: 30
-monitor: val/loss
+init_checkpoint: null      # start from this student checkpoint (fine-tuning: student_finetune_real)

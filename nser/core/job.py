@@ -34,12 +34,6 @@ def find_conf_dir() -> Path:
     checkout's ``conf/`` beside the package (editable install, source tree)."""
     pkg = Path(__file__).resolve().parents[1]
     candidates = [pkg / "conf", pkg.parent / "conf"]
-    try:  # an editable install maps the package ``nser.conf`` onto the checkout's conf/
-        from importlib.resources import files
-
-        candidates.append(Path(str(files("nser.conf"))))
-    except (ImportError, ModuleNotFoundError, TypeError):
-        pass
     for cand in candidates:
         if (cand / "train.yaml").is_file():
             return cand
@@ -254,7 +248,7 @@ def _precheck_run_dir(argv: list[str]) -> None:
 
 def command_name(name: str) -> str:
     """The console command of a job (``pyproject.toml`` [project.scripts])."""
-    return f"nser-{name}"
+    return f"nser-{name.replace('_', '-')}"
 
 
 def _first_paragraph(doc: str | None) -> str:
@@ -312,7 +306,7 @@ def job_help(name: str, config_name: str, overrides: list[str], doc: str | None 
             except Exception as exc:  # noqa: BLE001 - said in the help, then composed without
                 missing = missing or " ".join(str(exc).split())
         choices = dict(cfg.hydra.runtime.choices) if cfg is not None else {}
-        groups = sorted(g for g in choices if not g.startswith("hydra/") and "preset@" not in g)
+        groups = sorted(g for g in choices if not g.startswith(("hydra/", "experiment_")))
         groups = [g.split("@")[0] for g in groups]
         if groups:
             lines.append("== Config groups (group=option; * the current choice) ==")
@@ -353,6 +347,9 @@ def cli(name: str, run: Callable[[DictConfig, Path], dict], config_name: str | N
         doc = sys.modules[run.__module__].__doc__
         print(job_help(name, config_name or name, rest, doc))
         return None
+    # +trainer.FLAG=v adds a Trainer flag or, when conf/trainer lists it, sets it (Hydra's ++)
+    argv = ["+" + a if a.startswith("+trainer.") else a for a in argv]
+    sys.argv[1:] = argv
     _precheck_run_dir(argv)
     # SIGTERM (a scheduler's kill, `timeout`) unwinds like Ctrl-C, so temporary files are removed
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(128 + signal.SIGTERM))

@@ -1,9 +1,16 @@
-"""Fit a LightningModule from config: trainer, loggers, checkpoints, early stopping, resume.
+"""Fit a LightningModule from config: the Trainer and its callbacks built with
+``hydra.utils.instantiate`` (the Lightning + Hydra way), loggers, checkpoints, resume.
 
-The trainer group (``trainer=cpu|auto|ddp|ddp_spawn_cpu``) sets accelerator/devices/strategy/
-num_nodes/sync_batchnorm; the logger group (``logger=[csv,tensorboard,wandb]``) may select several
-trackers at once (:mod:`nser.training.tracking`). A run interrupted and started again with the
-same ``hydra.run.dir`` resumes from ``checkpoints/last.ckpt``.
+- ``trainer=cpu|auto|ddp|ddp_spawn_cpu``: ``conf/trainer`` holds ``lightning.pytorch.Trainer``
+  arguments under ``_target_``; any flag reaches the Trainer (``trainer.accumulate_grad_batches=2``,
+  ``+trainer.FLAG=value`` for one the file does not list); null means Lightning's default;
+- ``callbacks=default|tqdm`` (``conf/callbacks``): one ``_target_`` a callback; a null
+  ``monitor``/``mode`` is the experiment's, a checkpoint's null ``dirpath`` ``<run dir>/checkpoints``;
+- ``debug=fast_dev_run|overfit|profiler`` (``conf/debug``) set Trainer flags for a quick check;
+- ``logger=[csv,tensorboard,wandb]`` may select several trackers (:mod:`nser.training.tracking`).
+
+A run interrupted and started again with the same ``hydra.run.dir`` resumes from
+``checkpoints/last.ckpt`` (``trainer.resume``).
 """
 
 from __future__ import annotations
@@ -15,7 +22,7 @@ from pathlib import Path
 from typing import Any
 
 import lightning as L
-from lightning.pytorch.callbacks import EarlyStopping, LearningRateMonitor, ModelCheckpoint
+from lightning.pytorch.callbacks import LearningRateMonitor, ModelCheckpoint, ProgressBar
 
 from nser.core.errors import ConfigError
 from nser.core.precision import resolve_train_precision
@@ -23,7 +30,7 @@ from nser.training.tracking import build_loggers, finish_loggers, patch_lightnin
 
 log = logging.getLogger(__name__)
 
-__all__ = ["build_loggers", "fit"]
+__all__ = ["build_callbacks", "build_loggers", "fit", "trainer_kwargs"]
 
 STRATEGIES_SUBPROCESS = (
     "ddp",
@@ -88,6 +95,82 @@ def check_trainer(t: Mapping[str, Any]) -> None:
         raise ConfigError(f"trainer.num_nodes={t.get('num_nodes')!r} must be >= 1.")
 
 
+NSER_TRAINER_KEYS = ("_target_", "resume")  # in conf/trainer, but not Trainer arguments
+
+
+def trainer_kwargs(t: Mapping[str, Any]) -> dict[str, Any]:
+    """The Trainer arguments of a ``trainer`` config: nser's own keys and nulls (Lightning's
+    defaults) left out, ``precision=auto`` resolved for this machine. An unknown flag is a
+    ConfigError naming it (not a TypeError from deep inside Lightning)."""
+    import inspect
+
+    kw = {k: v for k, v in t.items() if k not in NSER_TRAINER_KEYS and v is not None}
+    allowed = set(inspect.signature(L.Trainer.__init__).parameters) - {"self"}
+    unknown = sorted(set(kw) - allowed - {"logger", "callbacks", "default_root_dir"})
+    if unknown:
+        raise ConfigError(
+            f"trainer.{unknown[0]} is not an argument of lightning.pytorch.Trainer; see "
+            "https://lightning.ai/docs/pytorch/stable/common/trainer.html#trainer-flags for the flags."
+        )
+    for key in ("logger", "callbacks", "default_root_dir"):
+        if key in kw:
+            raise ConfigError(
+                f"trainer.{key} is set by the job (the logger and callbacks groups, the run folder); "
+                "use logger=..., callbacks=... or hydra.run.dir=... instead."
+            )
+    precision = resolve_train_precision(t.get("precision", "32-true"), t.get("accelerator", "auto"))
+    if str(t.get("precision")) == "auto":
+        log.info("trainer.precision=auto -> %s", precision)
+    kw["precision"] = precision
+    return kw
+
+
+def build_callbacks(
+    cfg: Mapping[str, Any] | None,
+    ckdir: Path,
+    monitor: str,
+    mode: str,
+    with_logger: bool,
+    progress_bar: bool,
+) -> list:
+    """The ``callbacks`` group's callbacks, instantiated (null entries skipped). A null
+    ``monitor``/``mode`` takes the experiment's, a checkpoint's null ``dirpath`` is ``ckdir``;
+    the learning-rate monitor needs a logger and a progress bar ``enable_progress_bar``."""
+    from hydra.utils import instantiate
+
+    if cfg is not None and not isinstance(cfg, Mapping):
+        raise ConfigError(f"callbacks must be a mapping NAME: {{_target_: ...}} (got {cfg!r}).")
+    out: list = []
+    for name, c in (cfg or {}).items():
+        if c is None:
+            continue
+        if not isinstance(c, Mapping) or "_target_" not in c:
+            raise ConfigError(
+                f"callbacks.{name} needs a _target_ (a callback class, e.g. "
+                "lightning.pytorch.callbacks.EarlyStopping), or null to leave it out."
+            )
+        c = dict(c)
+        for key, value in (("monitor", monitor), ("mode", mode), ("dirpath", str(ckdir))):
+            if key in c and c[key] is None:
+                c[key] = value
+        try:
+            cb = instantiate(c, _convert_="all")
+        except Exception as exc:  # noqa: BLE001 - a wrong target or argument is a config error
+            cause = exc.__cause__ or exc
+            raise ConfigError(f"callbacks.{name} cannot be built ({cause}).") from exc
+        if isinstance(cb, LearningRateMonitor) and not with_logger:
+            continue
+        if isinstance(cb, ProgressBar) and not progress_bar:
+            continue
+        out.append(cb)
+    if not any(isinstance(cb, ModelCheckpoint) for cb in out):
+        raise ConfigError(
+            "callbacks has no ModelCheckpoint (callbacks.model_checkpoint): the job reports its "
+            "best checkpoint and resumes from the last one; put it back (callbacks=default)."
+        )
+    return out
+
+
 def fit(
     module: L.LightningModule,
     datamodule: L.LightningDataModule,
@@ -95,65 +178,34 @@ def fit(
     out: Path,
     monitor: str,
     mode: str = "min",
-    early_stopping: Mapping[str, Any] | None = None,
     finish: bool = True,
 ) -> dict[str, Any]:
     """Train with checkpoints in ``out/checkpoints`` and return the best score and paths.
 
     ``finish=False`` leaves the loggers open (returned under ``"loggers"``, to be popped) so the
     caller can log held-out results into the same run before :func:`finish_loggers`."""
+    from hydra.utils import get_class
+
     t = dict(cfg["trainer"])
     check_trainer(t)
+    kw = trainer_kwargs(t)
     ckdir = out / "checkpoints"
-    callbacks: list = [
-        ModelCheckpoint(
-            dirpath=str(ckdir),
-            filename="best",
-            monitor=monitor,
-            mode=mode,
-            save_last=True,
-            save_top_k=1,
-        )
-    ]
-    if early_stopping and early_stopping.get("enabled", False):
-        callbacks.append(
-            EarlyStopping(
-                monitor=monitor,
-                mode=mode,
-                patience=int(early_stopping["patience"]),
-                min_delta=float(early_stopping["min_delta"]),
-            )
-        )
     loggers = build_loggers(cfg.get("logger"), out, str(cfg.get("experiment_name", "train")), cfg)
-    if loggers:
-        callbacks.append(LearningRateMonitor(logging_interval="epoch"))
-    strategy = t.get("strategy", "auto")
+    callbacks = build_callbacks(
+        cfg.get("callbacks"),
+        ckdir,
+        monitor,
+        mode,
+        with_logger=bool(loggers),
+        progress_bar=bool(kw.get("enable_progress_bar", True)),
+    )
+    strategy = kw.get("strategy", "auto")
     if str(strategy) in STRATEGIES_SUBPROCESS:
         # ranks > 0 re-run this job alone, not the whole command line (multirun, sweeps)
         patch_lightning_ddp_for_hydra(str(cfg.get("entry_module", "nser.train")))
-    precision = resolve_train_precision(t.get("precision", "32-true"), t.get("accelerator", "auto"))
-    if str(t.get("precision")) == "auto":
-        log.info("trainer.precision=auto -> %s", precision)
-    trainer = L.Trainer(
-        accelerator=t.get("accelerator", "auto"),
-        devices=t.get("devices", "auto"),
-        strategy=strategy,
-        num_nodes=int(t.get("num_nodes", 1)),
-        sync_batchnorm=bool(t.get("sync_batchnorm", False)),
-        precision=precision,
-        max_epochs=int(t["max_epochs"]),
-        min_epochs=int(t.get("min_epochs", 1)),
-        limit_train_batches=t.get("limit_train_batches", 1.0),
-        limit_val_batches=t.get("limit_val_batches", 1.0),
-        log_every_n_steps=int(t.get("log_every_n_steps", 10)),
-        deterministic=t.get("deterministic", False),
-        enable_progress_bar=bool(t.get("progress_bar", True)),
-        logger=loggers or False,
-        callbacks=callbacks,
-        default_root_dir=str(out),
-        gradient_clip_val=t.get("gradient_clip_val"),
-        num_sanity_val_steps=int(t.get("num_sanity_val_steps", 0)),
-    )
+    target = get_class(str(t.get("_target_", "lightning.pytorch.Trainer")))
+    trainer = target(**kw, logger=loggers or False, callbacks=callbacks, default_root_dir=str(out))
+    precision = kw["precision"]
     last = ckdir / "last.ckpt"
     ckpt_path = str(last) if last.is_file() and t.get("resume", True) else None
     if ckpt_path:
@@ -171,7 +223,7 @@ def fit(
             finish_loggers(loggers, status)
         if launches_ranks:
             _end_distributed(env_before)
-    ck = callbacks[0]
+    ck = next(cb for cb in callbacks if isinstance(cb, ModelCheckpoint))
     score = ck.best_model_score
     epochs = int(trainer.current_epoch)
     best_path = ck.best_model_path or (str(last) if last.is_file() else None)
@@ -190,6 +242,7 @@ def fit(
         "epochs": epochs,
         "strategy": str(strategy),
         "precision": str(precision),
+        "trainer": {k: v for k, v in kw.items() if isinstance(v, str | int | float | bool)},
         "world_size": int(trainer.world_size),
         "metrics": metrics,
         "objective": best,

@@ -220,6 +220,10 @@ def train_splitter_task(c: dict, out: Path) -> dict[str, Any]:
     if res["global_rank"] != 0:
         finish_loggers(loggers)
         return res
+    if not res["best_checkpoint"]:  # trainer.fast_dev_run: Lightning saves no checkpoint
+        finish_loggers(loggers)
+        log.info("no checkpoint written (trainer.fast_dev_run?): held-out evaluation skipped")
+        return res
     status = "failed"
     try:
         ev = evaluate_splitter(res["best_checkpoint"], d["root"], int(c["eval"]["max_frames"]))
@@ -256,9 +260,27 @@ def _check_labels(paths: list[str], real: bool) -> None:
             raise DataError(f"the label table {p} does not exist. {hint}")
 
 
+def _read_checkpoint(path: str | Path) -> dict:
+    """A torch checkpoint as a dict, or DataError (a folder, a damaged or foreign file)."""
+    import torch
+
+    p = Path(str(path))
+    if p.is_dir():
+        raise DataError(f"init_checkpoint={path} is a folder; give the checkpoint file (.ckpt).")
+    try:
+        state = torch.load(str(p), map_location="cpu", weights_only=False)
+    except Exception as exc:  # noqa: BLE001 - unpickling raises many kinds
+        raise DataError(
+            f"init_checkpoint {path} cannot be read as a checkpoint ({type(exc).__name__}: {exc}); "
+            "give the best checkpoint of `python -m nser.train experiment=student_pretrain_sim`."
+        ) from exc
+    if not isinstance(state, dict):
+        raise DataError(f"init_checkpoint {path} is not a checkpoint of this project.")
+    return state
+
+
 def train_student_task(c: dict, out: Path) -> dict[str, Any]:
     import lightning as L
-    import torch
 
     from nser.data.student_data import StudentDataModule
     from nser.models.student import StudentModule
@@ -295,11 +317,12 @@ def train_student_task(c: dict, out: Path) -> dict[str, Any]:
             raise DataError(
                 f"data.bounds=checkpoint needs an existing init_checkpoint (got {init!r})."
             )
-        bounds = dict(
-            torch.load(str(init), map_location="cpu", weights_only=False)["hyper_parameters"][
-                "bounds"
-            ]
-        )
+        try:
+            bounds = dict(_read_checkpoint(init)["hyper_parameters"]["bounds"])
+        except (KeyError, TypeError) as exc:
+            raise DataError(
+                f"init_checkpoint {init} is not a student checkpoint of this project (no {exc})."
+            ) from exc
     else:
         bounds = StudentDataModule(bounds=d["bounds"], **kw).bounds.to_dict()
     dm = StudentDataModule(bounds=bounds, **kw)
@@ -316,7 +339,7 @@ def train_student_task(c: dict, out: Path) -> dict[str, Any]:
             raise DataError(
                 f"init_checkpoint={init} does not exist; it is the best checkpoint of `python -m nser.train experiment=student_pretrain_sim` (see its summary.json)."
             )
-        state = torch.load(str(init), map_location="cpu", weights_only=False)
+        state = _read_checkpoint(init)
         try:
             arch = state["hyper_parameters"]["arch"]
             if arch != m["arch"]:
@@ -324,7 +347,7 @@ def train_student_task(c: dict, out: Path) -> dict[str, Any]:
                     f"init_checkpoint {init} holds a {arch} student but model.arch={m['arch']}; set model.arch={arch}."
                 )
             module.load_state_dict(state["state_dict"])
-        except (KeyError, RuntimeError) as exc:
+        except (KeyError, RuntimeError, TypeError) as exc:
             raise DataError(
                 f"init_checkpoint {init} is not a student checkpoint of this project ({exc})."
             ) from exc
@@ -335,6 +358,5 @@ def train_student_task(c: dict, out: Path) -> dict[str, Any]:
         out,
         monitor=str(c.get("monitor", "val/loss")),
         mode="min",
-        early_stopping=c.get("early_stopping"),
     )
     return {**res, "data": dm.describe(), "init_checkpoint": init}

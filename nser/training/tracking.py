@@ -6,8 +6,9 @@ that keeps Lightning ``ddp`` and Hydra sweeps from stepping on each other.
   ``conf/logger`` is packaged at ``logger.<name>``, so a list composes into one mapping;
 - every run writes ``resolved_config.yaml`` (the resolved config and the git commit) into its
   run folder and logs the same as hyperparameters in each logger;
-- wandb runs offline unless credentials are configured (``WANDB_API_KEY`` or ``wandb login``),
-  one wandb run per Hydra job, its folder inside the job's output folder.
+- wandb (``logger.wandb.mode=auto``) runs online when credentials are configured
+  (``WANDB_API_KEY``, ``wandb login``'s netrc entry or a wandb settings file) and offline
+  otherwise, said in the log; one wandb run per Hydra job, its folder inside the job's folder.
 """
 
 from __future__ import annotations
@@ -15,7 +16,6 @@ from __future__ import annotations
 import hashlib
 import logging
 import math
-import netrc
 import os
 import shutil
 import sys
@@ -92,19 +92,11 @@ def hydra_context() -> dict[str, Any]:
 
 
 # --- loggers ----------------------------------------------------------------------------------
-def has_wandb_credentials() -> bool:
-    """An API key in the environment or in ``~/.netrc`` (``wandb login``); no network used."""
-    if os.environ.get("WANDB_API_KEY"):
-        return True
-    try:
-        host = os.environ.get("WANDB_BASE_URL", "https://api.wandb.ai").split("//")[-1]
-        return netrc.netrc().authenticators(host.split("/")[0]) is not None
-    except (OSError, netrc.NetrcParseError):
-        return False
-
-
 def wandb_mode(requested: str) -> str:
-    """``auto``: ``WANDB_MODE`` when set, else online with credentials and offline without."""
+    """``auto``: the user's ``WANDB_MODE`` when they set one, else online with credentials
+    (:func:`nser._offline.wandb_credentials`) and offline without; said in one log line."""
+    from nser import _offline
+
     requested = str(requested or "auto")
     if requested not in WANDB_MODES:
         raise ConfigError(
@@ -113,9 +105,19 @@ def wandb_mode(requested: str) -> str:
     if requested != "auto":
         return requested
     env = os.environ.get("WANDB_MODE")
-    if env in ("online", "offline", "disabled", "dryrun"):
-        return "offline" if env == "dryrun" else env
-    return "online" if has_wandb_credentials() else "offline"
+    if env in ("online", "offline", "disabled", "dryrun") and not _offline.WANDB_MODE_SET_HERE:
+        mode = "offline" if env == "dryrun" else env
+        log.info("logger.wandb.mode=auto -> %s (WANDB_MODE=%s)", mode, env)
+        return mode
+    source = _offline.wandb_credentials()
+    if source:
+        log.info("logger.wandb.mode=auto -> online (wandb credentials in %s)", source)
+        return "online"
+    log.info(
+        "logger.wandb.mode=auto -> offline (no wandb credentials: WANDB_API_KEY, ~/.netrc or a "
+        "wandb settings file; `wandb login` to log online, `wandb sync` uploads offline runs)"
+    )
+    return "offline"
 
 
 def _run_names(out: Path, experiment: str) -> tuple[str, str | None]:
@@ -139,6 +141,7 @@ def wandb_logger(lc: Mapping[str, Any], out: Path, name: str):
             " or choose logger=csv / logger=tensorboard."
         ) from exc
     mode = wandb_mode(lc.get("mode", "auto"))
+    os.environ["WANDB_MODE"] = mode  # the run's mode, also for wandb code that reads the variable
     os.environ.setdefault("WANDB_SILENT", "true")
     run_name, group = _run_names(out, name)
     run_id = lc.get("id") or hashlib.sha1(str(Path(out).resolve()).encode()).hexdigest()[:16]
@@ -285,9 +288,30 @@ def _is_number(v: Any) -> bool:
         return False
 
 
+def yolo_epoch_line(metrics: Mapping[str, float], epoch: int, epochs: int, seconds: float) -> str:
+    """One progress line for a YOLO epoch (ultralytics prints nothing with YOLO_VERBOSE=false)."""
+    train = " ".join(
+        f"{k.split('/', 1)[1]} {metrics[k]:.3f}"
+        for k in ("train/box_loss", "train/seg_loss", "train/cls_loss")
+        if k in metrics
+    )
+    val = " ".join(
+        f"{name} {metrics[k]:.3f}"
+        for name, k in (("mAP50", "metrics/mAP50(M)"), ("mAP50-95", "metrics/mAP50-95(M)"))
+        if k in metrics
+    )
+    left = max(0, epochs - epoch - 1) * seconds
+    eta = f", about {left / 60:.0f} min left" if left >= 60 else f", about {left:.0f} s left"
+    return (
+        f"YOLO epoch {epoch + 1}/{epochs}: train {train or '-'} | val mask {val or '-'} | "
+        f"{seconds:.1f} s{eta if epoch + 1 < epochs else ''}"
+    )
+
+
 class YoloTracking:
-    """Ultralytics callbacks that send each epoch's losses, validation metrics and learning rates
-    to nser's loggers (ultralytics' own wandb/tensorboard integrations stay off: one tracker).
+    """Ultralytics callbacks: one progress line an epoch in the log (losses, mask mAP, time
+    left), and each epoch's losses, validation metrics and learning rates sent to nser's loggers
+    (ultralytics' own wandb/tensorboard integrations stay off: one tracker).
 
     Multi-GPU YOLO runs train in ultralytics' own subprocesses where callbacks do not travel;
     :meth:`replay_results` then logs ``results.csv`` after training instead."""
@@ -295,22 +319,39 @@ class YoloTracking:
     def __init__(self, loggers: Sequence[Any]) -> None:
         self.loggers = list(loggers)
         self.epochs_logged = 0
+        self._t0: float | None = None
+
+    def on_train_epoch_start(self, trainer: Any) -> None:
+        import time
+
+        self._t0 = time.perf_counter()
 
     def on_fit_epoch_end(self, trainer: Any) -> None:
+        import time
+
         if int(getattr(trainer, "rank", -1) or -1) > 0:
             return
         epoch = int(trainer.epoch)
-        if epoch >= int(getattr(trainer, "epochs", epoch + 1)):
+        epochs = int(getattr(trainer, "epochs", epoch + 1))
+        if epoch >= epochs:
             # ultralytics' final validation of best.pt (it bumps the epoch past the last one)
             best = {f"best/{k}": v for k, v in (trainer.metrics or {}).items() if _is_number(v)}
+            log.info(
+                "YOLO best.pt: mask mAP50 %.3f, mAP50-95 %.3f",
+                float(best.get("best/metrics/mAP50(M)", float("nan"))),
+                float(best.get("best/metrics/mAP50-95(M)", float("nan"))),
+            )
             log_metrics(self.loggers, best, step=epoch)
             return
-        log_metrics(self.loggers, _yolo_epoch_metrics(trainer), step=epoch)
+        metrics = _yolo_epoch_metrics(trainer)
+        seconds = time.perf_counter() - self._t0 if self._t0 is not None else float("nan")
+        log.info("%s", yolo_epoch_line(metrics, epoch, epochs, seconds))
+        log_metrics(self.loggers, metrics, step=epoch)
         self.epochs_logged += 1
 
     def attach(self, model: Any) -> None:
-        if self.loggers:
-            model.add_callback("on_fit_epoch_end", self.on_fit_epoch_end)
+        model.add_callback("on_train_epoch_start", self.on_train_epoch_start)
+        model.add_callback("on_fit_epoch_end", self.on_fit_epoch_end)
 
     def replay_results(self, results_csv: Path) -> None:
         """Log ultralytics' ``results.csv`` rows when no epoch came through the callback."""
