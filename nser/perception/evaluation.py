@@ -392,21 +392,20 @@ def worst_sheet(
         for t in tiles
     ]
     rows_n = (len(tiles) + columns - 1) // columns
-    sheet = np.full((rows_n * (th + 6) + 30, columns * (tw + 6), 3), 255, np.uint8)
+    head = 48
+    sheet = np.full((rows_n * (th + 6) + head, columns * (tw + 6), 3), 255, np.uint8)
     for k, t in enumerate(tiles):
         r, c = divmod(k, columns)
-        y, x = 30 + r * (th + 6), c * (tw + 6)
+        y, x = head + r * (th + 6), c * (tw + 6)
         sheet[y : y + th, x : x + tw] = t
-    cv2.putText(
-        sheet,
-        (title or "worst frames")[:120] + "   (green: truth, red: prediction; filled dots: front)",
-        (6, 20),
-        cv2.FONT_HERSHEY_SIMPLEX,
-        0.5,
-        (0, 0, 0),
-        1,
-        cv2.LINE_AA,
+    lines = (
+        (title or "worst frames")[:150],
+        "green: truth, red: prediction (orange: both); filled dots: the front keypoints",
     )
+    for j, text in enumerate(lines):
+        cv2.putText(
+            sheet, text, (6, 18 + 20 * j), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (0, 0, 0), 1, cv2.LINE_AA
+        )
     return sheet
 
 
