@@ -1031,7 +1031,7 @@ def test_an_unconfirmed_gimbal_angle_lands_before_tracking():
     assert "piloting" not in link.names()
 
 
-def test_pcmd_scale_is_read_recorded_and_settable(tmp_path):
+def test_pcmd_scale_is_read_recorded_and_settable(tmp_path, caplog):
     clock = VClock()
     link = ScriptedLink(clock)
     b = make_backend(link, clock, tmp_path / "read")
@@ -1059,6 +1059,14 @@ def test_pcmd_scale_is_read_recorded_and_settable(tmp_path):
     assert link.names().index("set_limit") < link.names().index("takeoff")
     meta = check_run(tmp_path / "set" / "runs" / "flight")
     assert meta["max_tilt_deg"] == 10.0 and meta["max_rotation_speed_dps"] == 60.0
+
+    link = ScriptedLink(clock)
+    b = make_backend(link, clock)
+    b.info["twin_max_yaw_rate_deg"] = 60.0
+    with caplog.at_level("WARNING"):
+        b.start("left", 0, 45.0)
+    b.close()
+    assert "200 °/s, but the twin's commands assume 60 °/s" in caplog.text
 
     link = ScriptedLink(clock)
     b = make_backend(link, clock, max_rotation_speed_dps=500)

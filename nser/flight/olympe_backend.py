@@ -717,6 +717,8 @@ class OlympeBackend:
         info = {
             "controller": ctrl,
             "perception": str(perception.get("name")),
+            # what 100 % yaw means in the twin the controllers were built and trained in
+            "twin_max_yaw_rate_deg": float(cfg.get("drone", {}).get("max_yaw_rate_deg", 60.0)),
         }
         altitude = float(cfg.get("drone", {}).get("altitude", 1.1))
         if link is None:  # Olympe is needed from here on (the install hint if it is missing)
@@ -859,6 +861,18 @@ class OlympeBackend:
                     f"backend.{key}={want:g} was not applied: the drone reports {got:g}."
                 )
         log.info("PCMD scale: %s", {k: v.get("current") for k, v in self.limits.items()})
+        twin = self.info.get("twin_max_yaw_rate_deg")
+        rot = self.limits.get("max_rotation_speed_dps", {}).get("current")
+        if twin is not None and rot is not None and abs(rot - twin) > LIMIT_TOLERANCE:
+            log.warning(
+                "the drone's max rotation speed is %g °/s, but the twin's commands assume %g °/s "
+                "at 100 %% yaw: yaw commands will turn %.2f× as fast as in the twin "
+                "(backend.max_rotation_speed_dps=%g makes them match)",
+                rot,
+                twin,
+                rot / twin,
+                twin,
+            )
 
     def _watchdog_fired(self, waited: float) -> None:
         """From the watchdog's thread: the loop is stuck in a call; land without it."""
