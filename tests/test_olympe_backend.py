@@ -1061,6 +1061,12 @@ def test_pcmd_scale_is_read_recorded_and_settable(tmp_path, caplog):
     assert meta["max_tilt_deg"] == 10.0 and meta["max_rotation_speed_dps"] == 60.0
 
     link = ScriptedLink(clock)
+    b = make_backend(link, clock, record_only=True, max_rotation_speed_dps=60)
+    b.start("left", 0, 45.0)
+    b.close()
+    assert "set_limit" not in link.names()  # the pilot's drone is left as it is
+
+    link = ScriptedLink(clock)
     b = make_backend(link, clock)
     b.info["twin_max_yaw_rate_deg"] = 60.0
     with caplog.at_level("WARNING"):

@@ -843,6 +843,9 @@ class OlympeBackend:
                 if have is None:
                     log.warning("the drone did not report its %s setting", key)
                 continue
+            if self.cfg.dry_run:  # and record-only: the drone is not ours to reconfigure
+                log.warning("backend.%s=%g is not applied in a dry run or record-only", key, want)
+                continue
             if have is not None and not have["min"] <= want <= have["max"]:
                 raise ConfigError(
                     f"backend.{key}={want:g} is outside the range the drone accepts "
