@@ -129,13 +129,11 @@ class SceneInputs:
             self.target_obj, self.target_info = self.targets[index % len(self.targets)]
 
 
-def check_scene(
-    sim: Mapping[str, Any], camera: Mapping[str, Any], convert: bool = True
-) -> SceneInputs:
-    """Read and check the calibration, floor/wall images and target mesh of a twin config.
+def check_scene(sim: Mapping[str, Any], camera: Mapping[str, Any]) -> SceneInputs:
+    """Read and check the calibration, floor/wall images and target meshes of a twin config.
 
-    Bad input is a ConfigError. ``convert=True`` also converts the target mesh for pybullet
-    (into its cache folder, only once the mesh has loaded and checked out).
+    Bad input is a ConfigError. The target meshes are converted for pybullet into their cache
+    folder (only once a mesh has loaded and checked out; later calls find it there).
     """
     intr = camera_intrinsics(camera)
     floor = sim.get("floor") or {}
@@ -147,7 +145,11 @@ def check_scene(
     )
     for key, group in (("sim.floor.tile_m", floor), ("sim.walls.tile_m", walls)):
         t = group.get("tile_m")
-        if t is not None and not (0.01 <= float(t) <= 100.0):
+        try:
+            bad = t is not None and not (0.01 <= float(t) <= 100.0)
+        except (TypeError, ValueError):
+            bad = True
+        if bad:
             raise ConfigError(
                 f"{key}={t!r} must be the metres one copy of the image covers (0.01–100)."
             )
