@@ -115,7 +115,7 @@ def run(cfg: DictConfig, out: Path) -> dict:
             "pipeline stages did not finish: "
             + "; ".join(f"{k} ({v})" for k, v in failed_all.items())
             + f". The others did{' and the report covers them' if p.report else ''}; see each "
-            "stage's job.log, fix the cause and run the pipeline again (finished stages are cached)."
+            "stage's log (<job>.log in its folder), fix the cause and run the pipeline again (finished stages are cached)."
         )
     return result
 

@@ -263,7 +263,7 @@ def run_job(
         raise NserError(
             f"pipeline stage folder {folder} failed (exit status {rc}) running:\n  "
             + " ".join(cmd)
-            + f"\nIts log is {folder}/job.log; fix the cause and run the pipeline again "
+            + f"\nIts log is {folder}/{job}.log; fix the cause and run the pipeline again "
             "(finished stages are cached, this one resumes)."
         )
     return time.perf_counter() - t0

@@ -241,6 +241,23 @@ def test_debug_fast_dev_run_trains_one_batch(frames, tmp_path, monkeypatch):
     assert s["output_dir"] == str(out)
 
 
+def test_debug_profiler_writes_its_report_into_the_run_folder(frames, tmp_path, monkeypatch):
+    out = tmp_path / "prof"
+    code = run_app(
+        "train",
+        *student(frames),
+        "debug=profiler",
+        "trainer.limit_train_batches=1",
+        "trainer.limit_val_batches=1",
+        f"hydra.run.dir={out}",
+        monkeypatch=monkeypatch,
+    )
+    assert code == 0
+    report = (out / "fit-profile.txt").read_text()
+    assert "run_training_epoch" in report or "Action" in report
+    assert json.loads((out / "summary.json").read_text())["trainer"]["profiler"] == "SimpleProfiler"
+
+
 def _compose(*overrides: str):
     from hydra import compose, initialize_config_dir
 

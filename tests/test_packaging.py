@@ -105,3 +105,29 @@ def test_installed_wheel_runs_a_job_from_an_unrelated_folder(wheel, tmp_path):
     assert s["status"] == "ok" and Path(s["output_dir"]).is_relative_to(work)
     assert (summary.parent / "evaluate.log").is_file()
     assert s["git_commit"] is None  # an installed wheel is no checkout
+
+
+def test_twin_env_is_registered_and_passes_gymnasiums_checker():
+    """``gymnasium.make("nser/Twin-v0")`` builds the twin from the package's default configs
+    (a tiny render size) and the environment passes ``check_env``."""
+    import gymnasium as gym
+    import numpy as np
+    from gymnasium.utils.env_checker import check_env
+
+    import nser.sim.env  # noqa: F401 - registers nser/Twin-v0
+
+    env = gym.make("nser/Twin-v0", render_size=(48, 27), render_mode="rgb_array", max_steps=3)
+    try:
+        check_env(env.unwrapped)
+        obs, _ = env.reset(seed=0, options={"pose": "left"})
+        assert obs["rgb"].shape == (27, 48, 3) and obs["part"].shape == (27, 48)
+        for _ in range(3):
+            obs, reward, terminated, truncated, info = env.step(np.array([0, 20, 0]))
+        assert truncated and not terminated and reward == -info["goal_distance_m"]
+        assert env.render().shape == (27, 48, 3)
+    finally:
+        env.close()
+    # the module form imports the registering module itself
+    env = gym.make("nser.sim.env:nser/Twin-v0", render_size=(48, 27))
+    assert type(env.unwrapped).__name__ == "TwinEnv"
+    env.close()

@@ -122,6 +122,16 @@ def trainer_kwargs(t: Mapping[str, Any]) -> dict[str, Any]:
     if str(t.get("precision")) == "auto":
         log.info("trainer.precision=auto -> %s", precision)
     kw["precision"] = precision
+    for key, value in kw.items():  # objects given as {_target_: ...}: a profiler, a strategy, ...
+        if isinstance(value, Mapping) and "_target_" in value:
+            from hydra.utils import instantiate
+
+            try:
+                kw[key] = instantiate(dict(value), _convert_="all")
+            except Exception as exc:  # noqa: BLE001 - a wrong target or argument
+                raise ConfigError(
+                    f"trainer.{key} cannot be built ({exc.__cause__ or exc})."
+                ) from exc
     return kw
 
 
@@ -242,7 +252,10 @@ def fit(
         "epochs": epochs,
         "strategy": str(strategy),
         "precision": str(precision),
-        "trainer": {k: v for k, v in kw.items() if isinstance(v, str | int | float | bool)},
+        "trainer": {
+            k: v if isinstance(v, str | int | float | bool) else type(v).__name__
+            for k, v in kw.items()
+        },
         "world_size": int(trainer.world_size),
         "metrics": metrics,
         "objective": best,
