@@ -303,6 +303,32 @@ def test_multirun_records_a_failed_job_and_runs_the_others(frames, tmp_path, mon
     assert "1 job(s) of the multirun failed" in err and "Traceback" not in err
 
 
+@pytest.mark.slow
+def test_evaluate_multirun_runs_the_second_job_and_marks_the_first_failed(
+    tmp_path, monkeypatch, capsys
+):
+    sweep = tmp_path / "ev"
+    code = run_app(
+        "evaluate",
+        "-m",
+        "preset=quick",
+        "eval.poses=[left]",
+        "eval.runs_per_pose=-1,1",
+        "eval.workers=1",
+        "eval.progress=false",
+        "camera.width=160",
+        "camera.height=90",
+        f"hydra.sweep.dir={sweep}",
+        monkeypatch=monkeypatch,
+    )
+    assert code == 2
+    first = json.loads((sweep / "0" / "summary.json").read_text())
+    assert first["status"] == "error" and "eval.runs_per_pose=-1" in first["error"]
+    assert json.loads((sweep / "1" / "summary.json").read_text())["status"] == "ok"
+    assert (sweep / "1" / "evaluate.log").is_file()
+    assert "1 job(s) of the multirun failed" in capsys.readouterr().err
+
+
 # an hparams_search config of the test's own: Optuna's random sampler over data.bounds; with
 # seed 10 it draws checkpoint (fails: no init_checkpoint given), then computed
 SEARCH = """# @package _global_

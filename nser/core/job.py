@@ -1,9 +1,12 @@
-"""One Hydra pattern for every job: ``python -m nser.<job> [overrides]``.
+"""One Hydra pattern for every job: ``nser-<job> [overrides]`` (= ``python -m nser.<job>``).
 
-Each job module defines ``run(cfg, out_dir) -> dict`` and a Hydra ``main`` that calls
-:func:`execute`. The job writes into its Hydra run folder (``hydra.run.dir=DIR`` honoured) and
-ends by writing ``summary.json`` there; a :class:`~nser.core.errors.NserError` is printed as one
-paragraph and the process exits with status 2 (no traceback for user mistakes).
+Each job module defines ``run(cfg, out_dir) -> dict`` and a ``main`` that calls :func:`cli`
+(the console command, ``--help``, the job's name) and, through Hydra, :func:`execute`. The job
+writes into its Hydra run folder (``hydra.run.dir=DIR`` honoured) and ends by writing
+``summary.json`` there; a :class:`~nser.core.errors.NserError` is printed as one paragraph and
+the process exits with status 2 (no traceback for user mistakes). In a multirun the error is
+recorded and the other jobs run (:class:`JobFailed`). The configs are found wherever nser is
+installed (:func:`find_conf_dir`).
 """
 
 from __future__ import annotations
@@ -319,7 +322,8 @@ def job_help(name: str, config_name: str, overrides: list[str], doc: str | None 
             lines += ["", "== Experiments (experiment=NAME) =="]
             for opt in sorted(loader.get_group_options("experiment")):
                 lines.append(f"  {opt}: {_describe(Path(CONF_DIR) / 'experiment' / f'{opt}.yaml')}")
-        lines.append("")
+        if groups:
+            lines.append("")
         if missing is not None and "'experiment'" in missing:
             lines += ["== Configuration: choose experiment=NAME (above) to see it ==", ""]
         elif missing is not None:
@@ -345,7 +349,11 @@ def cli(name: str, run: Callable[[DictConfig, Path], dict], config_name: str | N
     if any(a in ("-h", "--help") for a in argv):
         rest = [a for a in argv if a not in ("-h", "--help") and not a.startswith("-")]
         doc = sys.modules[run.__module__].__doc__
-        print(job_help(name, config_name or name, rest, doc))
+        try:
+            print(job_help(name, config_name or name, rest, doc))
+            sys.stdout.flush()
+        except BrokenPipeError:  # `nser-train --help | head`
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return None
     # +trainer.FLAG=v adds a Trainer flag or, when conf/trainer lists it, sets it (Hydra's ++)
     argv = ["+" + a if a.startswith("+trainer.") else a for a in argv]
