@@ -28,7 +28,7 @@ from omegaconf import DictConfig
 from nser.core.errors import ConfigError, DataError
 from nser.core.io import atomic_write_text, read_json, write_json
 from nser.core.job import cli, parallel, to_container
-from nser.core.resume import check_folder, config_key, identify_files
+from nser.core.resume import check_folder, config_key, identify_files, without_unkeyed
 from nser.core.schema import validate_config
 from nser.flight.goal import save_goal
 from nser.flight.latency import suite_latency
@@ -209,7 +209,7 @@ SELECTION_KEYS = ("poses", "runs_per_pose", "run_offset", "workers", "progress")
 def eval_material(c: dict) -> dict:
     """What an evaluation folder's flights depend on: the whole job config (files by content)
     except the keys that select flights and the record of where a checkpoint's domain came from."""
-    m = {k: v for k, v in c.items() if k not in ("checkpoint_run", "hydra")}
+    m = without_unkeyed({k: v for k, v in c.items() if k not in ("checkpoint_run", "hydra")})
     m["eval"] = {k: v for k, v in c["eval"].items() if k not in SELECTION_KEYS}
     return identify_files(m)
 

@@ -23,7 +23,7 @@ from omegaconf import DictConfig
 from nser.core.errors import ConfigError
 from nser.core.io import atomic_dir, remove_stale_temporaries
 from nser.core.job import cli, parallel, to_container
-from nser.core.resume import config_key, identify_files
+from nser.core.resume import config_key, identify_files, without_unkeyed
 from nser.data.runs import (
     RUN_FORMAT_VERSION,
     DamagedRunError,
@@ -129,7 +129,7 @@ def config_material(jobcfg: Mapping[str, Any], teacher: bool, jpeg_quality: int)
     )
     return identify_files(
         {
-            **{g: jobcfg.get(g) for g in groups},
+            **without_unkeyed({g: jobcfg.get(g) for g in groups}),
             "jpeg_quality": int(jpeg_quality),
             "run_format": RUN_FORMAT_VERSION,
         }

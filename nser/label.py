@@ -25,7 +25,7 @@ from omegaconf import DictConfig
 from nser.core.errors import ConfigError, DataError
 from nser.core.io import atomic_write_text, read_json, write_json
 from nser.core.job import cli, to_container
-from nser.core.resume import check_folder, file_sha1, identify_files
+from nser.core.resume import check_folder, file_sha1, identify_files, without_unkeyed
 from nser.data.runs import check_run, read_table
 from nser.flight.controllers import TeacherController, build_perception
 from nser.flight.goal import capture_goal, load_goal
@@ -105,7 +105,9 @@ def label_material(c: dict) -> dict:
     sources = [src] if isinstance(src, str) else list(src)
     return identify_files(
         {
-            **{g: c.get(g) for g in ("controller", "perception", "flight", "goal")},
+            **without_unkeyed(
+                {g: c.get(g) for g in ("controller", "perception", "flight", "goal")}
+            ),
             **{g: c.get(g) for g in ("sim", "camera", "drone")},
             "source": [str(Path(s).resolve()) for s in sources],
         }

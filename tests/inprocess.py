@@ -8,7 +8,9 @@ directory), so a test sees the exit status, the message and what the job wrote w
 from __future__ import annotations
 
 import importlib
+import logging
 import os
+import sys
 from pathlib import Path
 
 from hydra import compose, initialize_config_dir
@@ -37,4 +39,19 @@ def run_in_process(job: str, out: Path, *overrides: str, config: str | None = No
     finally:
         os.chdir(old)
         GlobalHydra.instance().clear()
+        _repoint_stream_handlers()
     return 0
+
+
+def _repoint_stream_handlers() -> None:
+    """Log handlers made during the job (a library's, at its first import) write to the test's
+    captured stderr, which closes with the test: point them at the real stderr instead."""
+    loggers = [logging.getLogger(), *logging.Logger.manager.loggerDict.values()]
+    for lg in loggers:
+        for h in getattr(lg, "handlers", []):
+            if (
+                type(h) is logging.StreamHandler
+                and h.stream in (sys.stderr, sys.stdout)
+                and h.stream not in (sys.__stderr__, sys.__stdout__)
+            ):
+                h.setStream(sys.__stderr__)

@@ -203,6 +203,8 @@ def test_evaluate_resumes_and_extends_the_same_configuration(evaluation, tmp_pat
     assert run_in_process("evaluate", copy, *EVAL, "eval.poses=[left,right]") == 0
     assert (copy / "flights" / "left_000.json").read_text() == flight  # reused, not re-flown
     assert (copy / "flights" / "right_000.json").is_file()
+    # the wall-clock ceiling bounds a run, it does not change its flights
+    assert run_in_process("evaluate", copy, *EVAL, "flight.wall_timeout_s=500") == 0
 
 
 @pytest.mark.parametrize(

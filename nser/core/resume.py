@@ -21,6 +21,8 @@ from nser.core.errors import ConfigError
 from nser.core.io import read_json, write_json
 
 RESUME_FILE = "resume.json"
+# keys that bound how long a job may run, not what it makes: left out of every key
+UNKEYED = {"flight": ("wall_timeout_s",)}
 _HASHES: dict[tuple[str, int, int], str] = {}
 
 
@@ -53,6 +55,15 @@ def identify_files(obj: Any) -> Any:
     return obj
 
 
+def without_unkeyed(cfg: Mapping) -> dict:
+    """``cfg`` (a job config or a part of one) without the :data:`UNKEYED` keys."""
+    out = dict(cfg)
+    for group, keys in UNKEYED.items():
+        if isinstance(out.get(group), Mapping):
+            out[group] = {k: v for k, v in out[group].items() if k not in keys}
+    return out
+
+
 def config_key(material: Any) -> str:
     """A short stable hash of JSON-like ``material``."""
     text = json.dumps(material, sort_keys=True, default=str)
@@ -60,10 +71,16 @@ def config_key(material: Any) -> str:
 
 
 def _short(v: Any) -> str:
+    """A value for a message: long strings (paths) keep their end, lists their first items."""
+    if isinstance(v, list | tuple) and v and all(isinstance(x, str) for x in v):
+        more = f", ... ({len(v)} items)" if len(v) > 3 else ""
+        return "[" + ", ".join(_short(x) for x in v[:3]) + more + "]"
     text = json.dumps(v, default=str) if not isinstance(v, str) else v
     if "@sha1:" in text and len(text) > 60:  # a file by content: the end of its path, short hash
         path, digest = text.rsplit("@sha1:", 1)
         return f"...{path[-40:]}@sha1:{digest[:8]}"
+    if isinstance(v, str) and len(text) > 60:
+        return "..." + text[-57:]
     return text if len(text) <= 60 else text[:57] + "..."
 
 
