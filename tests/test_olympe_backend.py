@@ -813,7 +813,7 @@ def test_importing_nser_and_twin_jobs_never_import_olympe():
         "        if name.split('.')[0] in ('olympe', 'olympe_deps'):\n"
         "            raise ImportError('olympe imported')\n"
         "sys.meta_path.insert(0, Block())\n"
-        "import nser, nser.flight.olympe_backend, nser.flight.session, nser.flight.loop, nser.fly\n"
+        "import nser, nser.flight.olympe_backend, nser.flight.olympe_link, nser.flight.session, nser.flight.loop, nser.fly\n"
         "print('ok')\n"
     )
     res = subprocess.run(

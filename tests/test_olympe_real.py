@@ -22,11 +22,10 @@ olympe = pytest.importorskip("olympe")
 
 from nser.core.errors import NserError  # noqa: E402
 from nser.flight.loop import fly  # noqa: E402
-from nser.flight.olympe_backend import (  # noqa: E402
+from nser.flight.olympe_backend import OlympeBackend, OlympeConfig  # noqa: E402
+from nser.flight.olympe_link import (  # noqa: E402
     LIMIT_MESSAGES,
     TELEMETRY_MESSAGES,
-    OlympeBackend,
-    OlympeConfig,
     OlympeLink,
     _message,
 )
