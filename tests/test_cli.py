@@ -277,6 +277,11 @@ def test_required_init_checkpoint_of_fine_tuning_stays_required():
     # the two student experiments still share their settings
     ft = _compose("experiment=student_finetune_real", "init_checkpoint=x.ckpt")
     assert ft.callbacks.early_stopping.patience == 3 and ft.model.arch == "student"
+    from nser.core.job import check_required
+
+    with pytest.raises(ConfigError, match=r"init_checkpoint must be set.*init_checkpoint=VALUE"):
+        check_required(cfg)
+    check_required(ft)  # given: fine
     for debug in ("fast_dev_run", "overfit", "profiler"):
         assert _compose("experiment=splitter_sim", f"debug={debug}").trainer.resume is False
 

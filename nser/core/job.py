@@ -159,6 +159,21 @@ def in_multirun() -> bool:
         return False
 
 
+def check_required(cfg: DictConfig) -> None:
+    """A key the config leaves ``???`` (an experiment's required setting, e.g. fine-tuning's
+    ``init_checkpoint``) must be given before any work starts."""
+    from nser.core.errors import ConfigError
+
+    missing = sorted(OmegaConf.missing_keys(cfg))
+    if missing:
+        raise ConfigError(
+            f"{', '.join(missing)} must be set: the configuration leaves "
+            f"{'it' if len(missing) == 1 else 'them'} required (???); give "
+            + " ".join(f"{k}=VALUE" for k in missing)
+            + " on the command line (the config file's comment says what it is)."
+        )
+
+
 def execute(name: str, cfg: DictConfig, run: Callable[[DictConfig, Path], dict]) -> Any:
     """Run a job body, write ``summary.json``, turn user errors into one clear paragraph.
 
@@ -175,6 +190,7 @@ def execute(name: str, cfg: DictConfig, run: Callable[[DictConfig, Path], dict])
     try:
         from nser.core.schema import validate_config
 
+        check_required(cfg)
         validate_config(cfg)  # types, ranges and finiteness of every key, before any work starts
         result = run(cfg, out) or {}
     except KeyboardInterrupt:  # Ctrl-C: one line (workers ignore SIGINT; the pool stops them)
