@@ -17,7 +17,7 @@ import pandas as pd
 import pytest
 from conftest import ROOT, load_conf
 
-from nser.core.errors import ConfigError
+from nser.core.errors import ConfigError, DataError
 from nser.data.runs import check_run, read_table
 from nser.flight.backends import TwinBackend
 from nser.flight.controllers import Decision, TeacherController
@@ -1180,5 +1180,26 @@ def test_student_on_a_real_drone_needs_a_visibility_perception():
     off = fly_cfg("controller=student", "backend.dry_run=true", "backend.visibility_every_s=0")
     assert OlympeBackend.from_config(off, link=link).visibility is None
     ok = fly_cfg("controller=student", "perception=learned", "backend.dry_run=true")
+    with pytest.raises(DataError, match="perception.yolo_weights is not set"):
+        OlympeBackend.from_config(ok, link=link)  # the watch is YOLO: its weights are needed
     b = OlympeBackend.from_config(ok, link=link, visibility=RedCar())
     assert isinstance(b.visibility, RedCar) and b.cfg.visibility_every_s == 0.25
+
+
+def test_target_visibility_is_the_yolo_mask_large_enough():
+    from types import SimpleNamespace
+
+    from nser.flight.student_controller import TargetVisibility
+
+    masks = iter([None, np.ones((4, 4), bool), np.ones((40, 40), bool)])
+
+    def segmenter(rgb):
+        m = next(masks)
+        return None if m is None else SimpleNamespace(mask=m, confidence=0.9)
+
+    watch = TargetVisibility(segmenter, width=640)
+    rgb = np.zeros((360, 640, 3), np.uint8)
+    seen = [watch(Observation(0.0, rgb)) for _ in range(3)]
+    assert seen == [False, False, True] and watch.min_pixels == 60
+    with pytest.raises(DataError, match="RGB"):
+        watch(Observation(0.0, None))

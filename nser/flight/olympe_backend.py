@@ -51,7 +51,7 @@ from nser.flight.olympe_link import (
 )
 from nser.flight.safety import ENDED, Safety, SafetyConfig, SafetyStop, Watchdog, clamp_pcmd
 from nser.geometry.camera import Intrinsics
-from nser.perception.base import Observation, Perception
+from nser.perception.base import Observation
 
 log = logging.getLogger(__name__)
 
@@ -322,7 +322,7 @@ class OlympeBackend:
         sleep: Callable[[float], None] | None = None,
         ask: Callable[[str], str] | None = None,
         info: Mapping[str, Any] | None = None,
-        visibility: Perception | None = None,
+        visibility: Callable[[Observation], Any] | None = None,
     ) -> None:
         self.link, self.intr, self.cfg, self.safety_cfg = link, intr, cfg, safety
         self.altitude = float(altitude)
@@ -394,15 +394,15 @@ class OlympeBackend:
             if str(perception.get("name")) == "oracle":
                 raise ConfigError(
                     f"controller={ctrl} has no perception of its own, so off the twin the "
-                    "lost-target rule needs a target-visibility check on the live frames: pass "
-                    "perception=learned perception.yolo_weights=... perception.splitter_checkpoint=... "
+                    "lost-target rule needs a target-visibility check on the live frames (YOLO): "
+                    "pass perception=learned perception.yolo_weights=... "
                     f"(run every backend.visibility_every_s={oc.visibility_every_s:g} s), or set "
                     "backend.visibility_every_s=0 to fly without the lost-target rule."
                 )
             if "visibility" not in kw:
-                from nser.flight.controllers import build_perception
+                from nser.flight.student_controller import TargetVisibility
 
-                kw["visibility"] = build_perception(perception, intr)
+                kw["visibility"] = TargetVisibility.from_config(perception, intr)
         elif ctrl != "teacher" and not oc.record_only:
             log.warning(
                 "backend.visibility_every_s=0: controller=%s flies without the lost-target rule",
@@ -693,7 +693,8 @@ class OlympeBackend:
         if self.visibility is None or obs.rgb is None:
             return True
         if self._vis_t is None or t - self._vis_t >= self.cfg.visibility_every_s:
-            self._vis_found = bool(self.visibility(obs).found)
+            seen = self.visibility(obs)  # a bool, or a PerceptionResult (any perception)
+            self._vis_found = bool(seen if isinstance(seen, bool | np.bool_) else seen.found)
             self._vis_t = t
             self.visibility_checks += 1
         return self._vis_found

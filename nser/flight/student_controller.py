@@ -97,3 +97,51 @@ class StudentController:
             if self.quantize == "error_feedback":
                 self._carry = np.clip(want - pcmd, -0.5, 0.5)
         return Decision(pcmd, raw.astype(float), None, None, None, None, True)
+
+
+class TargetVisibility:
+    """The student's lost-target watch off the twin: is the car in view?
+
+    The student has no perception of its own, so on a real drone the backend asks this every
+    ``backend.visibility_every_s``: the YOLO segmenter of the teacher's perception finds the car
+    and its mask must be large enough (the same test :class:`~nser.perception.learned.
+    LearnedPerception` starts with). The splitter and the keypoints are not needed for it, so the
+    watch costs one YOLO call.
+    """
+
+    needs_rgb = True
+
+    def __init__(self, segmenter: Any, width: int, min_car_pixels: float | None = None) -> None:
+        from nser.geometry.camera import pixel_scale
+        from nser.perception.oracle import MIN_CAR_PIXELS
+
+        px = MIN_CAR_PIXELS if min_car_pixels is None else float(min_car_pixels)
+        self.segmenter = segmenter
+        self.min_pixels = max(4, int(round(px * pixel_scale(width) ** 2)))
+
+    @classmethod
+    def from_config(cls, cfg: Mapping[str, Any], intr: Intrinsics) -> TargetVisibility:
+        """From ``perception`` (perception=learned): only ``perception.yolo_weights`` is needed."""
+        from nser.perception.learned import _checkpoint
+        from nser.perception.yolo import YoloSegmenter, refine_kwargs
+
+        weights = _checkpoint(cfg.get("yolo_weights"), "yolo_weights", "yolo_sim")
+        seg = YoloSegmenter(
+            weights,
+            imgsz=int(cfg.get("imgsz", 320)),
+            conf=float(cfg.get("conf", 0.75)),
+            device=str(cfg.get("device", "cpu")),
+            **refine_kwargs(cfg.get("mask_refine")),
+        )
+        return cls(seg, intr.width, cfg.get("min_car_pixels"))
+
+    def reset(self) -> None:
+        pass
+
+    def __call__(self, obs: Observation) -> bool:
+        if obs.rgb is None:
+            raise DataError(
+                "the target-visibility watch needs RGB frames, and the backend gave none."
+            )
+        seg = self.segmenter(obs.rgb)
+        return seg is not None and int(np.asarray(seg.mask).sum()) >= self.min_pixels
