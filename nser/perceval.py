@@ -44,6 +44,7 @@ PER_FRAME_KEYS = (
     "mask_iou",
     "corner_error_px",
     "keypoint_error_px",
+    "part_iou",
 )
 
 
@@ -138,12 +139,14 @@ def run_evaluation(c: dict, out: Path, predictor=None) -> dict[str, Any]:
             out / "worst_frames.png", cv2.imencode(".png", sheet)[1].tobytes()
         )
     log.info(
-        "perception on %d frames: detection %s, box IoU %s, mask IoU %s, keypoint error %s px",
+        "perception on %d frames: detection %s, box IoU %s, mask IoU %s, keypoint error %s px, "
+        "part IoU %s",
         s["frames"],
         _pct(s["detection_rate"]),
         _num(s["box_iou"]),
         _num(s["mask_iou"]),
         _num(s["keypoint_error_px"]),
+        _num(s["part_iou"]),
     )
     return {
         "source": str(e["source"]),

@@ -28,7 +28,13 @@ from nser.core.errors import ConfigError
 from nser.data.ground_truth import Truth, mask_box
 from nser.geometry.camera import pixel_scale
 from nser.geometry.iou import bbox_iou
-from nser.geometry.obb import clockwise, keypoints_from_parts, oriented_box
+from nser.geometry.obb import (
+    PART_BACK,
+    PART_FRONT,
+    clockwise,
+    keypoints_from_parts,
+    oriented_box,
+)
 from nser.perception.yolo import mask_iou
 
 MIN_GT_PIXELS = 60  # at 640 px width: a smaller true car is not a target (the teacher's gate)
@@ -82,6 +88,14 @@ def keypoint_error(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.linalg.norm(np.asarray(a, float) - np.asarray(b, float), axis=1).mean())
 
 
+def part_ious(pred: np.ndarray, truth: np.ndarray) -> dict[str, float]:
+    """Front, back and their mean IoU of a predicted part map against the true one: the
+    splitter's ``iou_parts``, here on the segmenter's mask instead of the true one."""
+    f = mask_iou(pred == PART_FRONT, truth == PART_FRONT)
+    b = mask_iou(pred == PART_BACK, truth == PART_BACK)
+    return {"iou_front": f, "iou_back": b, "part_iou": (f + b) / 2}
+
+
 def _box_iou(a: np.ndarray | None, b: np.ndarray | None) -> float:
     if a is None or b is None:
         return 0.0
@@ -128,6 +142,10 @@ def evaluate_frame(
         "mask_iou_unrefined": None,
         "corner_error_px": None,
         "keypoint_error_px": None,
+        "iou_front": None,
+        "iou_back": None,
+        "part_iou": None,
+        "has_parts": False,
     }
     gt_kp = pred_kp = None
     if pred is not None and pred.part is not None:
@@ -154,6 +172,9 @@ def evaluate_frame(
                 gt_kp = None if k is None else k.points
             if gt_kp is not None and pred_kp is not None:
                 row["keypoint_error_px"] = keypoint_error(pred_kp, gt_kp)
+            row["has_parts"] = gt_part is not None and bool((gt_part > 0).any())
+            if row["has_parts"] and pred is not None and pred.part is not None:
+                row.update(part_ious(pred.part, gt_part))
         row["has_keypoints"] = gt_kp is not None
     else:
         row["has_keypoints"] = False
@@ -190,6 +211,15 @@ def summarise(rows: Sequence[dict], threshold_px: Callable[[int], float]) -> dic
         for r in kp_rows
     ]
     kp = [r["keypoint_error_px"] for r in kp_rows if r["keypoint_error_px"] is not None]
+    # per-part IoU where a splitter ran (some frame has parts): a frame with true parts but no
+    # predicted ones (a miss, a mask under the splitter's gate) counts 0, like a missed mask
+    parts = [r for r in cars if r.get("has_parts")]
+    if not any(r["part_iou"] is not None for r in parts):
+        parts = []
+
+    def part(r: dict, key: str) -> float:
+        return 0.0 if r[key] is None else float(r[key])
+
     return {
         "frames": len(ev),
         "car_frames": len(cars),
@@ -209,6 +239,11 @@ def summarise(rows: Sequence[dict], threshold_px: Callable[[int], float]) -> dic
         "keypoint_error_px_median": float(np.median(kp)) if kp else None,
         "keypoint_error_px_p90": float(np.percentile(kp, 90)) if kp else None,
         "keypoint_within_rate": float(np.mean(within)) if within else None,
+        "part_frames": len(parts),
+        "part_iou": _mean(part(r, "part_iou") for r in parts),
+        "part_iou_detected": _mean(r["part_iou"] for r in parts if r["part_iou"] is not None),
+        "iou_front": _mean(part(r, "iou_front") for r in parts),
+        "iou_back": _mean(part(r, "iou_back") for r in parts),
     }
 
 
