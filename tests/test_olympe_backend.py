@@ -1203,3 +1203,20 @@ def test_target_visibility_is_the_yolo_mask_large_enough():
     assert seen == [False, False, True] and watch.min_pixels == 60
     with pytest.raises(DataError, match="RGB"):
         watch(Observation(0.0, None))
+
+
+def test_target_visibility_runs_a_real_yolo_model(tmp_path):
+    """The watch built from perception=learned's config over a real (untrained) YOLO11n-seg:
+    it finds nothing at the confidence gate, so the car counts as out of view."""
+    from nser._offline import ensure_offline
+    from nser.flight.student_controller import TargetVisibility
+
+    ensure_offline()
+    from ultralytics import YOLO
+
+    weights = tmp_path / "untrained.pt"
+    YOLO("yolo11n-seg.yaml", task="segment").save(str(weights))
+    watch = TargetVisibility.from_config(
+        {"yolo_weights": str(weights), "imgsz": 64}, Intrinsics.from_hfov(160, 90)
+    )
+    assert watch(Observation(0.0, np.full((90, 160, 3), 90, np.uint8))) is False
