@@ -9,5 +9,5 @@ CONF_PACKAGES = ["nser.conf", *(f"nser.conf.{p}" for p in find_namespace_package
 setup(
     packages=[*find_packages(include=["nser", "nser.*"]), *CONF_PACKAGES],
     package_dir={"nser.conf": "conf"},
-    package_data={p: ["*.yaml"] for p in CONF_PACKAGES},
+    package_data={p: ["*"] for p in CONF_PACKAGES},  # every config file (yaml, and any other)
 )

@@ -46,7 +46,8 @@ def wheel(tmp_path_factory) -> Path:
 @pytest.mark.slow
 def test_wheel_carries_every_config_and_the_commands(wheel):
     names = set(zipfile.ZipFile(wheel).namelist())
-    configs = {f"nser/conf/{p.relative_to(ROOT / 'conf')}" for p in (ROOT / "conf").rglob("*.yaml")}
+    files = (p for p in (ROOT / "conf").rglob("*") if p.is_file() and "__pycache__" not in p.parts)
+    configs = {f"nser/conf/{p.relative_to(ROOT / 'conf')}" for p in files}
     assert configs and configs <= names
     assert not any("__pycache__" in n for n in names)
     (ep,) = [n for n in names if n.endswith("entry_points.txt")]
