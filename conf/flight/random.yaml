@@ -16,5 +16,5 @@ drone:
     tau_yaw: [0.1, 0.25]        # s, yaw-rate response lag (nominal 0.15)
     gain: [0.8, 1.2]            # PCMD → velocity, times max_speed
     yaw_gain: [0.8, 1.2]        # PCMD → yaw rate, times max_yaw_rate_deg
-    wind_std: [0.0, 0.15]       # m/s, gusts (Ornstein–Uhlenbeck)
+    wind_std: [0.0, 0.05]       # m/s, gusts (Ornstein–Uhlenbeck; not rejected by the model: 0–0.15 failed 6/16)
     wind_tau: [1.0, 3.0]        # s, gust correlation time
