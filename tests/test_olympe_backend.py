@@ -1220,3 +1220,18 @@ def test_target_visibility_runs_a_real_yolo_model(tmp_path):
         {"yolo_weights": str(weights), "imgsz": 64}, Intrinsics.from_hfov(160, 90)
     )
     assert watch(Observation(0.0, np.full((90, 160, 3), 90, np.uint8))) is False
+
+
+def test_olympe_backend_uses_the_camera_calibration(tmp_path):
+    """A real camera's calibration file sets the backend's intrinsics (and lens), as in the twin."""
+    cal = tmp_path / "cam.json"
+    cal.write_text(
+        '{"width": 1280, "height": 720, "K": [[900, 0, 650], [0, 900, 350], [0, 0, 1]],'
+        ' "dist": [-0.1, 0.01, 0, 0, 0]}'
+    )
+    link = ScriptedLink(VClock())
+    cfg = fly_cfg("perception=learned", "backend.dry_run=true", f"camera.calibration={cal}")
+    b = OlympeBackend.from_config(cfg, link=link)
+    assert b.intr.f == pytest.approx(450.0) and b.intr.cx == pytest.approx(325.0)
+    assert b.intr.lens is not None
+    assert b._meta()["intrinsics"]["lens"]

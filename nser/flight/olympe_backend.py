@@ -50,6 +50,7 @@ from nser.flight.olympe_link import (
     require_olympe,
 )
 from nser.flight.safety import ENDED, Safety, SafetyConfig, SafetyStop, Watchdog, clamp_pcmd
+from nser.geometry.calibration import camera_intrinsics
 from nser.geometry.camera import Intrinsics
 from nser.perception.base import Observation
 
@@ -387,9 +388,7 @@ class OlympeBackend:
                 f"eval.workers={workers}: backend=olympe flies one drone, so evaluate with eval.workers=1."
             )
         cam = cfg["camera"]
-        intr = Intrinsics.from_hfov(
-            int(cam["width"]), int(cam["height"]), float(cam.get("hfov_deg", 69.0))
-        )
+        intr = camera_intrinsics(cam)  # the HFOV pinhole, or camera.calibration with its lens
         if ctrl != "teacher" and not oc.record_only and oc.visibility_every_s > 0:
             if str(perception.get("name")) == "oracle":
                 raise ConfigError(

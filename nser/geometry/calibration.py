@@ -22,8 +22,10 @@ without it):
 from __future__ import annotations
 
 import json
+import logging
 import math
 import re
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -32,6 +34,8 @@ import numpy as np
 
 from nser.core.errors import ConfigError
 from nser.geometry.camera import Intrinsics
+
+_log = logging.getLogger(__name__)
 
 DIST_NAMES = ("k1", "k2", "p1", "p2", "k3")
 _K_KEYS = ("K", "k", "camera_matrix", "intrinsics", "intrinsic_matrix", "matrix")
@@ -366,3 +370,30 @@ def render_maps(
     mx = (ideal[:, 0] - lo[0] - 0.5).reshape(h, w).astype(np.float32)
     my = (ideal[:, 1] - lo[1] - 0.5).reshape(h, w).astype(np.float32)
     return render, np.nan_to_num(mx, nan=-1.0), np.nan_to_num(my, nan=-1.0)
+
+
+def camera_intrinsics(camera: Mapping[str, Any]) -> Intrinsics:
+    """The camera of the ``camera`` config: the Anafi's HFOV pinhole, or a calibration file.
+
+    With ``camera.calibration`` the file's K (and distortion) is scaled to camera.width×height;
+    the result is the ideal pinhole (f = fx) carrying the lens when frames are not that pinhole.
+    """
+    w, h = int(camera["width"]), int(camera["height"])
+    if w < 16 or h < 16:
+        raise ConfigError(f"camera.width/height={w}x{h} is too small (min 16).")
+    path = camera.get("calibration")
+    if not path:
+        return Intrinsics.from_hfov(w, h, float(camera["hfov_deg"]))
+    size = camera.get("calibration_size")
+    cal = load_calibration(str(path), None if size is None else (int(size[0]), int(size[1])))
+    cal_aspect, aspect = cal.width / cal.height, w / h
+    if abs(cal_aspect / aspect - 1) > 0.02:
+        _log.warning(
+            "camera.calibration is for %dx%d px but frames are %dx%d: the aspect ratio changes, "
+            "so the frames are the calibrated image stretched",
+            cal.width,
+            cal.height,
+            w,
+            h,
+        )
+    return Intrinsics.from_calibration(cal.scaled(w, h))

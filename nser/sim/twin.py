@@ -22,7 +22,7 @@ import pybullet as pb
 
 from nser.core.errors import ConfigError, check_choice, check_range
 from nser.core.io import atomic_write_bytes
-from nser.geometry.calibration import load_calibration, render_maps
+from nser.geometry.calibration import camera_intrinsics, render_maps
 from nser.geometry.camera import Intrinsics, camera_rotation
 from nser.geometry.obb import PART_BACK, PART_FRONT
 from nser.sim import appearance
@@ -71,33 +71,6 @@ class Frame:
         T[:3, :3] = self.R_wc.T
         T[:3, 3] = -self.R_wc.T @ self.cam_pos
         return T
-
-
-def camera_intrinsics(camera: Mapping[str, Any]) -> Intrinsics:
-    """The camera of the ``camera`` config: the Anafi's HFOV pinhole, or a calibration file.
-
-    With ``camera.calibration`` the file's K (and distortion) is scaled to camera.width×height;
-    the result is the ideal pinhole (f = fx) carrying the lens when frames are not that pinhole.
-    """
-    w, h = int(camera["width"]), int(camera["height"])
-    if w < 16 or h < 16:
-        raise ConfigError(f"camera.width/height={w}x{h} is too small (min 16).")
-    path = camera.get("calibration")
-    if not path:
-        return Intrinsics.from_hfov(w, h, float(camera["hfov_deg"]))
-    size = camera.get("calibration_size")
-    cal = load_calibration(str(path), None if size is None else (int(size[0]), int(size[1])))
-    cal_aspect, aspect = cal.width / cal.height, w / h
-    if abs(cal_aspect / aspect - 1) > 0.02:
-        log.warning(
-            "camera.calibration is for %dx%d px but frames are %dx%d: the aspect ratio changes, "
-            "so the frames are the calibrated image stretched",
-            cal.width,
-            cal.height,
-            w,
-            h,
-        )
-    return Intrinsics.from_calibration(cal.scaled(w, h))
 
 
 def _images(key: str, value: Any) -> list[np.ndarray]:
