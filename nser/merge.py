@@ -147,7 +147,7 @@ def part_flights(d: Path, doc: dict) -> list[tuple[dict, Path]]:
 
 
 def run(cfg: DictConfig, out: Path) -> dict:
-    from nser.evaluate import report
+    from nser.evaluate import report, write_latency
     from nser.report.metrics import metrics_document
     from nser.report.tables import percent
 
@@ -204,6 +204,7 @@ def run(cfg: DictConfig, out: Path) -> dict:
     if (dirs[0] / "goal.json").is_file():
         shutil.copyfile(dirs[0] / "goal.json", out / "goal.json")
     report(out, doc, c)
+    write_latency(out / "latency.json", fdir, sorted(flights))  # the controller's, wall clock
     mean = doc["mean"]
     log.info(
         "merged %d parts, %d flights: success %s",
