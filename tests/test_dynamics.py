@@ -284,3 +284,11 @@ def test_gym_env_draws_its_drone_per_episode(sim_cfg, camera_cfg, drone_cfg):
         assert env.dynamics["gain"] != a["gain"]
     finally:
         env.close()
+
+
+def test_measured_latency_delays_each_command_by_the_controllers_own_time():
+    res = _flight("flight.termination.timeout_s=2", "flight.latency.mode=measured")
+    df = pd.DataFrame(res.rows)
+    assert len(df) > 20 and (df["ctrl_ms"] > 0).all()
+    np.testing.assert_array_equal(df["delay_ms"], df["ctrl_ms"])
+    assert res.dynamics["latency_mode"] == "measured" and res.dynamics["latency_ms"] is None
