@@ -3,6 +3,7 @@
 defaults:
   - perception: learned
   - _self_
+  - preset: default        # the pipeline passes preset=... to every stage
   - override hydra/job_logging: nser
 
 perceval:

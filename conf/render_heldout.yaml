@@ -6,6 +6,7 @@ defaults:
   - camera: anafi
   - drone: anafi
   - _self_
+  - preset: default        # after _self_: a preset overrides this file; the command line overrides both
   - override hydra/job_logging: nser
 
 render_heldout:

@@ -72,6 +72,9 @@ def run(cfg: DictConfig, out: Path) -> dict:
     names = st.closure(
         _selected(OmegaConf.to_object(p.stages) if OmegaConf.is_config(p.stages) else p.stages)
     )
+    for name, why in st.unavailable(names).items():
+        log.warning("stage %s is left out: %s", name, why)
+        names.remove(name)
     common = [f"preset={p.preset}", *[_forced(str(a)) for a in (to_container(p.common) or [])]]
     seeds_cfg = p.get("seeds")
     seeds = _seeds(to_container(seeds_cfg) if OmegaConf.is_config(seeds_cfg) else seeds_cfg)

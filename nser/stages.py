@@ -40,6 +40,8 @@ class Stage:
     needs: tuple[str, ...]
     args: Callable[[Outputs], list[str]]
     what: str
+    # an optional stage: None when it can run here, else why not (it and what needs it are left out)
+    unavailable: Callable[[], str | None] | None = None
 
 
 def _dir(o: Outputs, stage: str) -> str:
@@ -48,6 +50,12 @@ def _dir(o: Outputs, stage: str) -> str:
 
 def _best(o: Outputs, stage: str) -> str:
     return str(o[stage]["best_checkpoint"])
+
+
+def _no_bpy() -> str | None:
+    from nser.render.blender import has_bpy
+
+    return None if has_bpy() else "Blender's bpy is not installed (docs/second_renderer.md)"
 
 
 def _eval_student(o: Outputs, student: str, sim: str) -> list[str]:
@@ -180,6 +188,26 @@ STAGES: tuple[Stage, ...] = (
         lambda o: [],
         "latency of the teacher paths and the students (paper Table 4; timing-only networks)",
     ),
+    Stage(
+        "render_heldout",
+        "render_heldout",
+        (),
+        lambda o: [],
+        "held-out frames of the twin's scene rendered by Blender Cycles (optional: needs bpy)",
+        unavailable=_no_bpy,
+    ),
+    Stage(
+        "eval_heldout",
+        "perceval",
+        ("train_yolo", "train_splitter", "render_heldout"),
+        lambda o: [
+            f"perceval.source={o['render_heldout']['run_dir']}",
+            f"perception.yolo_weights={o['train_yolo']['weights']}",
+            f"perception.splitter_checkpoint={_best(o, 'train_splitter')}",
+            f"perception.imgsz={o['train_yolo'].get('imgsz', 320)}",
+        ],
+        "the teacher's perception (YOLO + splitter) on the held-out Blender frames",
+    ),
 )
 STAGE_NAMES = tuple(s.name for s in STAGES)
 BY_NAME = {s.name: s for s in STAGES}
@@ -200,6 +228,19 @@ def closure(selected: Sequence[str]) -> list[str]:
             want.add(n)
             todo.extend(BY_NAME[n].needs)
     return [n for n in STAGE_NAMES if n in want]
+
+
+def unavailable(names: Sequence[str]) -> dict[str, str]:
+    """The optional stages among ``names`` that cannot run here, and the stages that need them
+    (stage → why), so that ``all`` runs everything this machine can run."""
+    out: dict[str, str] = {}
+    for n in names:  # pipeline order: what a stage needs comes before it
+        stage = BY_NAME[n]
+        why = stage.unavailable() if stage.unavailable is not None else None
+        needs = [m for m in stage.needs if m in out]
+        if why or needs:
+            out[n] = why or f"needs {', '.join(needs)}"
+    return out
 
 
 def resolved_config(job: str, args: Sequence[str]) -> dict[str, Any] | None:

@@ -180,3 +180,70 @@ def test_frames_of_another_configuration_are_not_reused(tmp_path):
     assert (frames / "000000.png").is_file()
     _claim(tmp_path, "bbb")
     assert not frames.exists() and (tmp_path / "spec_hash.txt").read_text().strip() == "bbb"
+
+
+def test_pipeline_leaves_the_heldout_stages_out_without_bpy(monkeypatch):
+    import nser.render.blender as blender
+    from nser import stages
+
+    names = stages.closure(["eval_heldout"])
+    assert names[-2:] == ["render_heldout", "eval_heldout"] and "train_yolo" in names
+    monkeypatch.setattr(blender, "has_bpy", lambda python=None: False)
+    out = stages.unavailable(names)
+    assert set(out) == {"render_heldout", "eval_heldout"}
+    assert "bpy" in out["render_heldout"] and out["eval_heldout"] == "needs render_heldout"
+    monkeypatch.setattr(blender, "has_bpy", lambda python=None: True)
+    assert stages.unavailable(names) == {}
+
+
+def test_heldout_stages_compose_with_the_pipeline_preset():
+    from nser import stages
+
+    fake = {
+        "render_heldout": {"run_dir": "/x/runs/heldout_blender"},
+        "train_yolo": {"weights": "/y/best.pt", "imgsz": 160},
+        "train_splitter": {"best_checkpoint": "/z/best.ckpt"},
+    }
+    args = stages.BY_NAME["eval_heldout"].args(fake)
+    cfg = stages.resolved_config("perceval", ["preset=quick", *args])
+    assert cfg is not None and cfg["perceval"]["source"] == "/x/runs/heldout_blender"
+    assert cfg["perception"]["imgsz"] == 160 and cfg["perception"]["yolo_weights"] == "/y/best.pt"
+    rh = stages.resolved_config("render_heldout", ["preset=quick"])
+    assert rh is not None and rh["render_heldout"]["frames"] == 12
+
+
+def test_report_shows_the_heldout_perception(tmp_path):
+    import cv2
+
+    from nser.report.document import build_markdown
+
+    sheet = tmp_path / "ev" / "worst_frames.png"
+    sheet.parent.mkdir()
+    cv2.imwrite(str(sheet), np.zeros((8, 8, 3), np.uint8))
+    outputs = {
+        "render_heldout": {"run_dir": "/x/runs/heldout_blender", "twin_mask_iou": 0.934},
+        "eval_heldout": {
+            "dir": str(sheet.parent),
+            "frames": 60,
+            "detection_rate": 0.95,
+            "box_iou": 0.81,
+            "mask_iou": 0.83,
+            "keypoint_error_px_median": 4.2,
+            "keypoint_within_rate": 0.9,
+            "keypoint_threshold_px_at_640": 10.0,
+            "worst_frames_png": str(sheet),
+        },
+    }
+    meta = {
+        "name": "t",
+        "machine": {},
+        "device": "no GPU",
+        "preset": "quick",
+        "finished": "now",
+        "total_min": 0.0,
+        "run_min": 0.0,
+    }
+    text, images = build_markdown(outputs, [], meta, "", tmp_path)
+    assert "## Held-out frames of a second renderer (Blender Cycles)" in text
+    assert "| 0.950 | 0.810 | 0.830 | 4.2 | 0.900 |" in text and "0.934" in text
+    assert "ev/worst_frames.png" in text and sheet in images

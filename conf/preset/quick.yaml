@@ -15,6 +15,9 @@ eval:
   runs_per_pose: 2
 label:
   name: quick
+render_heldout:     # the second renderer's held-out frames (when bpy is installed)
+  frames: 12
+  paths: 4
 benchmark:
   trials: 3
   warmup: 1

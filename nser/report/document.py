@@ -80,6 +80,42 @@ def _docs(outputs, names: Sequence[tuple[str, str]]) -> tuple[list[dict], list[s
     return docs, labels
 
 
+def _heldout(outputs: Mapping[str, Mapping[str, Any]], report_dir: Path, images: list) -> list[str]:
+    """Perception on the second renderer's held-out frames (stage ``eval_heldout``), if run."""
+    h = outputs.get("eval_heldout")
+    if not h:
+        return []
+    r = outputs.get("render_heldout") or {}
+    thr = h.get("keypoint_threshold_px_at_640", 10)
+    md = [
+        "",
+        "## Held-out frames of a second renderer (Blender Cycles)",
+        "",
+        f"{h.get('frames')} frames of the twin's scene rendered by Blender (`{r.get('run_dir', '')}`;"
+        " path-traced light, a carpet training never saw), scored against Blender's own ground truth"
+        + (
+            f" (which agrees with the twin's at the same poses to a mask IoU of "
+            f"{_fmt(r['twin_mask_iou'])})."
+            if r.get("twin_mask_iou") is not None
+            else "."
+        ),
+        "",
+        "| detection rate | box IoU | mask IoU | keypoint error (px, median) | "
+        f"keypoints within {thr} px |",
+        "| --- | --- | --- | --- | --- |",
+        f"| {_fmt(h.get('detection_rate'))} | {_fmt(h.get('box_iou'))} | "
+        f"{_fmt(h.get('mask_iou'))} | {_fmt(h.get('keypoint_error_px_median'), 1)} | "
+        f"{_fmt(h.get('keypoint_within_rate'))} |",
+        "",
+    ]
+    sheet = h.get("worst_frames_png")
+    if sheet and Path(sheet).is_file():
+        rel = os.path.relpath(sheet, report_dir)
+        md += ["Worst frames:", "", f"![held-out worst frames]({rel})", ""]
+        images.append(Path(sheet))
+    return md
+
+
 def build_markdown(
     outputs: Mapping[str, Mapping[str, Any]],
     stages: list[dict[str, Any]],
@@ -134,6 +170,7 @@ def build_markdown(
                 f"- {label}: success {rate_ci(m, 'success')}, converged "
                 f"{rate_ci(m, 'converged')}, error {value_ci(m, 'error_px', 1)} px."
             )
+    md += _heldout(outputs, report_dir, images)
     b = outputs.get("benchmark")
     bench = _read(Path(b["dir"]), "benchmark.json") if b else None
     if bench:
