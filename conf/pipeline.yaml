@@ -24,6 +24,8 @@ pipeline:
     eval_shifted_zero_shot: []
     eval_shifted_finetuned: []
     benchmark: []
+    render_heldout: []   # optional (needs bpy): held-out frames by Blender Cycles
+    eval_heldout: []
   shifted_runs_per_pose:  # teacher runs a pose in the shifted twin, the stand-in for the few real
     quick: 2             #   flights (paper: 80 real runs beside 240 sim ones, a third); their
     default: 2           #   train runs fly with DART noise, the val runs clean; the student's
