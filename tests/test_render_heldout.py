@@ -247,3 +247,11 @@ def test_report_shows_the_heldout_perception(tmp_path):
     assert "## Held-out frames of a second renderer (Blender Cycles)" in text
     assert "| 0.950 | 0.810 | 0.830 | 4.2 | 0.900 |" in text and "0.934" in text
     assert "ev/worst_frames.png" in text and sheet in images
+
+
+def test_every_stage_has_a_pipeline_overrides_entry():
+    """``pipeline.overrides`` is a struct: a stage missing there cannot be given overrides."""
+    from nser import stages
+
+    overrides = OmegaConf.load(CONF / "pipeline.yaml")["pipeline"]["overrides"]
+    assert set(stages.STAGE_NAMES) <= set(overrides)
