@@ -146,7 +146,8 @@ class _GateFallback:
 
 
 def _teacher(name: str, ctx: Mapping[str, Any], device: str) -> Evaluator:
-    from nser.flight.controllers import TeacherController, build_perception
+    from nser.flight.controllers import TeacherController
+    from nser.perception import build_perception
     from nser.perception.base import Observation
 
     w, intr = ctx["weights"], ctx["intr"]

@@ -20,7 +20,7 @@ from conftest import ROOT, load_conf
 from nser.core.errors import ConfigError, DataError
 from nser.data.runs import check_run, read_table
 from nser.flight.backends import TwinBackend
-from nser.flight.controllers import Decision, TeacherController
+from nser.flight.controllers import TeacherController
 from nser.flight.goal import capture_goal
 from nser.flight.loop import fly
 from nser.flight.olympe_backend import (
@@ -31,6 +31,7 @@ from nser.flight.olympe_backend import (
     yuv_to_bgr,
 )
 from nser.flight.safety import Safety, SafetyConfig, SafetyStop, State, clamp_pcmd
+from nser.flight.types import Decision
 from nser.geometry.camera import Intrinsics
 from nser.ibvs.commands import CommandConfig, to_pcmd
 from nser.perception.base import Observation

@@ -282,7 +282,7 @@ class Steady:
         pass
 
     def __call__(self, obs):
-        from nser.flight.controllers import Decision
+        from nser.flight.types import Decision
 
         return Decision(np.array([60, -5, -70]), np.zeros(3), None, None, 200.0, 1.0, True)
 

@@ -1,37 +1,25 @@
 """Controllers the flight loop can fly with: frame → PCMD.
 
 - :class:`TeacherController` — NSER-IBVS: perception → ordered keypoints → IBVS law → PCMD.
-- the student (frame → CNN → PCMD) is built by :func:`build_controller` from ``controller=student``.
+- the student (frame → CNN → PCMD) lives in :mod:`nser.flight.student_controller`; both are
+  built from config by :func:`nser.flight.session.build_controller`.
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
-from nser.core.errors import ConfigError, check_choice
+from nser.core.errors import ConfigError
+from nser.flight.types import Decision
 from nser.geometry.camera import Intrinsics
 from nser.ibvs.commands import CommandConfig
 from nser.ibvs.law import GainSchedule, IBVSController
+from nser.perception import build_perception  # noqa: F401  (the teacher's perception factory)
 from nser.perception.base import Observation, Perception, PerceptionResult
-
-
-@dataclass
-class Decision:
-    """What a controller decided for one frame (logged by the loop)."""
-
-    pcmd: np.ndarray  # int (3,) roll, pitch, yaw %
-    v: np.ndarray  # law output (vx, vy, wz) or the student's de-normalised output
-    keypoints: np.ndarray | None
-    error: np.ndarray | None
-    error_norm: float | None
-    cond: float | None
-    valid: bool
-    reason: str = "ok"
 
 
 def command_config(c: Mapping[str, Any]) -> CommandConfig:
@@ -99,42 +87,4 @@ class TeacherController:
         res = self.perception(obs)
         self.last = res
         step = self.law.compute(self.intr.undistort(res.keypoints))
-        return Decision(
-            step.pcmd,
-            step.v,
-            res.keypoints,
-            step.error,
-            step.error_norm,
-            step.cond,
-            step.valid,
-            step.reason,
-        )
-
-
-def build_perception(cfg: Mapping[str, Any], intr: Intrinsics) -> Perception:
-    name = str(cfg["name"])
-    check_choice("perception", name, ("oracle", "learned"))
-    if name == "oracle":
-        from nser.perception.oracle import OraclePerception
-
-        return OraclePerception(intr.width, float(cfg.get("min_car_pixels", 60)))
-    from nser.perception.learned import LearnedPerception
-
-    return LearnedPerception.from_config(cfg, intr)
-
-
-def build_controller(
-    cfg: Mapping[str, Any],
-    perception: Perception | None,
-    intr: Intrinsics,
-    goal: np.ndarray | None,
-    altitude: float,
-    gimbal_deg: float,
-):
-    name = str(cfg["name"])
-    check_choice("controller", name, ("teacher", "student"))
-    if name == "teacher":
-        return TeacherController(perception, intr, goal, cfg, altitude, gimbal_deg)
-    from nser.flight.student_controller import StudentController
-
-    return StudentController.from_config(cfg, intr)
+        return Decision.from_step(step, res.keypoints)

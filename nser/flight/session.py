@@ -11,8 +11,12 @@ from typing import Any
 import numpy as np
 
 from nser.core.errors import check_choice
-from nser.flight.controllers import build_controller, build_perception
+from nser.flight.controllers import TeacherController
 from nser.flight.goal import capture_goal, load_goal
+from nser.flight.types import Controller
+from nser.geometry.camera import Intrinsics
+from nser.perception import build_perception
+from nser.perception.base import Perception
 
 
 @dataclass
@@ -45,6 +49,24 @@ def _twin_goal(cfg: Mapping[str, Any], perception, gimbal: float) -> np.ndarray:
         return capture_goal(twin, perception, gimbal)
     finally:
         twin.close()
+
+
+def build_controller(
+    cfg: Mapping[str, Any],
+    perception: Perception | None,
+    intr: Intrinsics,
+    goal: np.ndarray | None,
+    altitude: float,
+    gimbal_deg: float,
+) -> Controller:
+    """The ``controller`` config's controller: the teacher over ``perception``, or the student."""
+    name = str(cfg["name"])
+    check_choice("controller", name, ("teacher", "student"))
+    if name == "teacher":
+        return TeacherController(perception, intr, goal, cfg, altitude, gimbal_deg)
+    from nser.flight.student_controller import StudentController
+
+    return StudentController.from_config(cfg, intr)
 
 
 def build_session(cfg: Mapping[str, Any]) -> Session:

@@ -21,7 +21,7 @@ import numpy as np
 
 from nser.core.errors import ConfigError, DataError
 from nser.data.normalization import round_pcmd
-from nser.flight.controllers import Decision
+from nser.flight.types import Decision
 from nser.geometry.camera import Intrinsics
 from nser.perception.base import Observation
 
@@ -96,7 +96,15 @@ class StudentController:
             pcmd = round_pcmd(want)
             if self.quantize == "error_feedback":
                 self._carry = np.clip(want - pcmd, -0.5, 0.5)
-        return Decision(pcmd, raw.astype(float), None, None, None, None, True)
+        return Decision(
+            pcmd=pcmd,
+            v=raw.astype(float),
+            keypoints=None,
+            error=None,
+            error_norm=None,
+            cond=None,
+            valid=True,
+        )
 
 
 class TargetVisibility:
