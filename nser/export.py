@@ -15,13 +15,7 @@ from omegaconf import DictConfig
 
 from nser.core.errors import ConfigError, DataError, check_choice
 from nser.core.job import cli
-
-
-def load_student(ckpt: Any) -> Any:
-    """A student checkpoint as a StudentModule in eval mode, or a clear error."""
-    from nser.flight.student_controller import StudentController
-
-    return StudentController.from_config({"checkpoint": ckpt}, None).module
+from nser.flight.student_controller import load_student
 
 
 def compare(module: Any, onnx_student: Any, n: int = 4, seed: int = 0) -> float:

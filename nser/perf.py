@@ -124,9 +124,9 @@ def _count(model: Any, shape: tuple[int, ...]) -> float:
 
 
 def _params(model: Any) -> int:
-    from nser.models.student import count_params
+    from nser.models import count_parameters
 
-    return count_params(model)
+    return count_parameters(model)
 
 
 class _GateFallback:
@@ -211,7 +211,7 @@ def _teacher(name: str, ctx: Mapping[str, Any], device: str) -> Evaluator:
 
 
 def _student(name: str, ctx: Mapping[str, Any], device: str, out: Path) -> Evaluator:
-    from nser.export import load_student
+    from nser.flight.student_controller import load_student
     from nser.models.student import INPUT_SIZE, StudentModule
 
     arch = "student_fast" if name.startswith("student_fast") else "student"

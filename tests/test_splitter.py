@@ -28,12 +28,12 @@ from nser.data.splitter_data import (
     roi_box,
 )
 from nser.geometry.obb import PART_BACK, PART_FRONT
+from nser.models import count_parameters
 from nser.models.splitter import (
     LossSchedule,
     MaskSplitter,
     SplitterLoss,
     SplitterModule,
-    count_parameters,
 )
 from nser.perception.splitter import SplitterPredictor
 

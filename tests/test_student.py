@@ -33,13 +33,13 @@ from nser.data.student_data import (
     read_rgb,
     split_by_run,
 )
+from nser.models import count_parameters
 from nser.models.student import (
     StudentFast,
     StudentModule,
     StudentNet,
     build_student,
     count_flops,
-    count_params,
 )
 
 SIM = CommandBounds.preset("sim")
@@ -107,7 +107,7 @@ def table(tmp_path_factory) -> Path:
 
 # --- networks ---------------------------------------------------------------------------------
 def test_student_net_has_the_papers_parameter_count():
-    assert count_params(StudentNet()) == 1_715_843
+    assert count_parameters(StudentNet()) == 1_715_843
 
 
 def test_flops_student_and_fast():
@@ -115,7 +115,7 @@ def test_flops_student_and_fast():
     assert abs(flops - 8.45e9) / 8.45e9 < 0.03
     fast = count_flops(StudentFast())
     assert fast * 5 <= flops
-    assert count_params(StudentFast()) < count_params(StudentNet())
+    assert count_parameters(StudentFast()) < count_parameters(StudentNet())
 
 
 @pytest.mark.parametrize("arch", ["student", "student_fast"])

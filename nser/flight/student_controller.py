@@ -107,6 +107,11 @@ class StudentController:
         )
 
 
+def load_student(ckpt: Any) -> Any:
+    """A student checkpoint as a StudentModule in eval mode, or a clear error."""
+    return StudentController.from_config({"checkpoint": ckpt}, None).module
+
+
 class TargetVisibility:
     """The student's lost-target watch off the twin: is the car in view?
 

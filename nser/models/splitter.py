@@ -86,10 +86,6 @@ class MaskSplitter(nn.Module):
         return self.head(y)[..., :h, :w]
 
 
-def count_parameters(model: nn.Module) -> int:
-    return sum(p.numel() for p in model.parameters())
-
-
 Weight = float | tuple[float, float]
 
 

@@ -162,10 +162,6 @@ def build_student(name: str) -> nn.Module:
     return ARCHS[name]()
 
 
-def count_params(model: nn.Module) -> int:
-    return int(sum(p.numel() for p in model.parameters()))
-
-
 def count_flops(
     model: nn.Module, input_shape: tuple[int, ...] = (1, 3, INPUT_SIZE, INPUT_SIZE)
 ) -> int:

@@ -1,5 +1,5 @@
-"""YOLO11n-seg through ultralytics: offline training on the twin's YOLO-seg export, and the
-inference wrapper the teacher uses (confidence gate 0.75, best instance, full-resolution mask,
+"""YOLO11n-seg through ultralytics: the model builder (offline) and the inference wrapper the
+teacher uses (confidence gate 0.75, best instance, full-resolution mask,
 its boundary refined on the frame's edges by a guided filter: :mod:`nser.perception.refine`).
 
 Models are built from ``yolo11n-seg.yaml`` (no pretrained weights exist offline) or from a
@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import functools
 import logging
-from collections.abc import Mapping, Sequence
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -33,7 +33,8 @@ CONF_GATE = 0.75  # a detection counts only at confidence ≥ 0.75 (DESIGN §4)
 ARCH_YAML = "yolo11n-seg.yaml"
 
 
-def _yolo(weights: str | None):
+def build_yolo(weights: str | None):
+    """An ultralytics YOLO from the architecture yaml or a .pt on disk (never a download)."""
     import torch
 
     ensure_offline()
@@ -56,84 +57,6 @@ def _yolo(weights: str | None):
             "`python -m nser.train experiment=yolo_sim`, or give the path of a .pt you have."
         )
     return YOLO(str(p), task="segment")
-
-
-def _no_amp_download(device: str) -> None:
-    """ultralytics' AMP check downloads a model on CUDA; decide AMP without it."""
-    import ultralytics.engine.trainer as trainer
-
-    trainer.check_amp = lambda model: str(device) not in ("cpu", "mps")
-
-
-def train_yolo(
-    dataset_yaml: Path, out_dir: Path, y: Mapping[str, Any], loggers: Sequence[Any] = ()
-) -> dict[str, Any]:
-    """Train YOLO11n-seg on an ultralytics dataset yaml; returns metrics and the weights path.
-
-    ``loggers`` (Lightning loggers from the ``logger`` group) receive every epoch's losses,
-    validation metrics and learning rates, so YOLO runs show up in the same tracker as the
-    Lightning experiments; ultralytics' own integrations stay off."""
-    from nser.training.tracking import YoloTracking, disable_ultralytics_integrations
-
-    if not Path(dataset_yaml).is_file():
-        raise DataError(
-            f"dataset yaml {dataset_yaml} does not exist; produce it with `python -m nser.generate` (it writes <run dir>/dataset.yaml)."
-        )
-    model = _yolo(y.get("weights"))
-    disable_ultralytics_integrations()
-    tracking = YoloTracking(loggers)
-    device = str(y.get("device", "cpu"))
-    _no_amp_download(device)
-    args = dict(
-        data=str(dataset_yaml),
-        imgsz=int(y["imgsz"]),
-        epochs=int(y["epochs"]),
-        batch=int(y["batch"]),
-        device=device,
-        workers=int(y.get("workers", 2)),
-        project=str(out_dir),
-        name="yolo",
-        exist_ok=True,
-        plots=bool(y.get("plots", False)),
-        single_cls=True,
-        seed=int(y.get("seed", 0)),
-        deterministic=False,
-        # start from the given .pt's weights; from scratch for the architecture yaml
-        pretrained=bool(y.get("weights")) and not str(y.get("weights")).endswith((".yaml", ".yml")),
-        verbose=False,
-        patience=int(y.get("patience", 50)),
-        mosaic=float(y.get("mosaic", 1.0)),
-        close_mosaic=int(y.get("close_mosaic", 2)),
-        amp=bool(y.get("amp", True)),
-        cache=y.get("cache", False),
-        val=True,
-        lr0=float(y.get("lr0", 0.01)),
-        warmup_epochs=float(y.get("warmup_epochs", 1.0)),
-        # nominal batch: ultralytics accumulates gradients up to it (64), which on a few hundred
-        # frames leaves a handful of optimiser steps an epoch; nbs = batch steps every batch
-        nbs=int(y.get("nbs", 64)),
-    )
-    resume = Path(out_dir) / "yolo" / "weights" / "last.pt"
-    if bool(y.get("resume", True)) and resume.is_file():
-        log.info("resuming YOLO training from %s", resume)
-        model = _yolo(str(resume))
-        tracking.attach(model)
-        try:
-            model.train(resume=True)
-        except AssertionError:  # the run had already finished: nothing to resume
-            pass
-    else:
-        tracking.attach(model)
-        model.train(**args)
-    tracking.replay_results(Path(out_dir) / "yolo" / "results.csv")  # multi-GPU: no callbacks
-    best = Path(out_dir) / "yolo" / "weights" / "best.pt"
-    trainer = getattr(model, "trainer", None)
-    metrics = {
-        k.replace("metrics/", ""): float(v)
-        for k, v in (getattr(trainer, "metrics", None) or {}).items()
-        if "metrics/" in k
-    }
-    return {"weights": str(best if best.is_file() else resume), "yolo_metrics": metrics}
 
 
 @dataclass
@@ -208,7 +131,7 @@ class YoloSegmenter:
             )
         if not float(refine_eps) > 0:
             raise ConfigError(f"mask_refine.eps={refine_eps!r} must be > 0.")
-        self.model = _yolo(weights)
+        self.model = build_yolo(weights)
         self.imgsz, self.conf, self.device = int(imgsz), float(conf), device
         self.refine_radius, self.refine_eps = int(refine_radius), float(refine_eps)
         names = getattr(self.model, "names", None) or {}

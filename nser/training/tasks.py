@@ -121,8 +121,8 @@ def with_extra_runs(root: str | Path, extra: list[str], stride: int, out: Path) 
 
 
 def train_yolo_task(c: dict, out: Path) -> dict[str, Any]:
-    from nser.perception.yolo import train_yolo
     from nser.training.tracking import build_loggers, finish_loggers, log_metrics
+    from nser.training.yolo import train_yolo
 
     y = c["yolo"]
     data = dataset_yaml(c["data"]["root"])
