@@ -25,7 +25,7 @@ def _no_amp_download(device: str) -> None:
     trainer.check_amp = lambda model: str(device) not in ("cpu", "mps")
 
 
-def trainbuild_yolo(
+def train_yolo(
     dataset_yaml: Path, out_dir: Path, y: Mapping[str, Any], loggers: Sequence[Any] = ()
 ) -> dict[str, Any]:
     """Train YOLO11n-seg on an ultralytics dataset yaml; returns metrics and the weights path.
