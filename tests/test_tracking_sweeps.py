@@ -173,7 +173,7 @@ def test_yolo_epochs_go_through_the_same_loggers(tmp_path, caplog):
     import numpy as np
     from lightning.pytorch.loggers import CSVLogger
 
-    from nser.perception.yolo import train_yolo
+    from nser.training.yolo import train_yolo
     from nser.training.tracking import finish_loggers
 
     rng = np.random.default_rng(0)
