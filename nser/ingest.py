@@ -29,8 +29,15 @@ def run(cfg: DictConfig, out: Path) -> dict:
     runs_dir.mkdir(parents=True, exist_ok=True)
     if stale := remove_stale_temporaries(runs_dir):
         log.info("removed %d unfinished run folder(s) of an interrupted import", stale)
+    i = c["ingest"]
+
+    def make_segmenter():
+        from nser.perception.yolo import YoloSegmenter
+
+        return YoloSegmenter(str(i["yolo_weights"]), imgsz=int(i.get("yolo_imgsz", 640)))
+
     res = import_source(
-        c["ingest"], int(c["camera"]["width"]), int(c["camera"]["height"]), runs_dir
+        i, int(c["camera"]["width"]), int(c["camera"]["height"]), runs_dir, make_segmenter
     )
     log.info(
         "%s %d frames → %s", "kept" if res["skipped"] else "imported", res["frames"], res["run"]

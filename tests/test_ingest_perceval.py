@@ -637,7 +637,12 @@ def test_yolo_masks_on_import_are_not_ground_truth(outside_data, untrained_weigh
     cfg = ingest_cfg(
         outside_data["folder"], yolo_weights=str(untrained_weights), yolo_imgsz=64, max_frames=2
     )
-    run = Path(import_source(cfg, W, H, tmp_path / "runs")["run"])
+    from nser.perception.yolo import YoloSegmenter
+
+    def make_segmenter():
+        return YoloSegmenter(str(untrained_weights), imgsz=64)
+
+    run = Path(import_source(cfg, W, H, tmp_path / "runs", make_segmenter)["run"])
     assert _meta(run)["masks_from"] == "yolo" and len(list((run / "masks").glob("*.png"))) == 2
     with pytest.raises(ConfigError, match="predicted by a YOLO model"):
         read_truth(run)

@@ -21,9 +21,10 @@ from __future__ import annotations
 import hashlib
 import math
 import re
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import cv2
 import numpy as np
@@ -395,9 +396,19 @@ def _truth_in_run(t, fit: FrameFit, und: Undistorter | None, src_shape: tuple[in
     return None, (np.array([*lo, *hi]) if (hi > lo).all() else None)
 
 
-def import_source(i: dict, width: int, height: int, runs_dir: Path) -> dict:
+def import_source(
+    i: dict,
+    width: int,
+    height: int,
+    runs_dir: Path,
+    make_segmenter: Callable[[], Callable[[np.ndarray], Any]] | None = None,
+) -> dict:
     """Import one video or image folder as ``runs_dir/<name>`` (atomically; a complete run of the
-    same specification is kept, one of another specification is a clear error)."""
+    same specification is kept, one of another specification is a clear error).
+
+    ``make_segmenter`` builds the segmenter (RGB → a result with ``.mask``, or None) whose masks
+    are written when ``ingest.yolo_weights`` is set; it is called only when frames are imported,
+    so a kept run never loads a model. The data layer knows no model: the job passes it in."""
     from nser.core.io import atomic_dir
     from nser.data.runs import RunWriter, check_run, spec_hash, yolo_label
 
@@ -461,9 +472,12 @@ def import_source(i: dict, width: int, height: int, runs_dir: Path) -> dict:
         return {"name": name, "run": str(final), "frames": meta["n_frames"], "skipped": True}
     seg = None
     if i.get("yolo_weights"):
-        from nser.perception.yolo import YoloSegmenter
-
-        seg = YoloSegmenter(str(i["yolo_weights"]), imgsz=int(i.get("yolo_imgsz", 640)))
+        if make_segmenter is None:
+            raise ConfigError(
+                "ingest.yolo_weights is set but no segmenter was given to import_source "
+                "(python -m nser.ingest builds the YOLO wrapper from those weights)."
+            )
+        seg = make_segmenter()
     masks_from = "labels" if labels else ("yolo" if seg else None)
     boxes: list[dict] = []
     with atomic_dir(final) as tmp:
