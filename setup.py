@@ -1,6 +1,6 @@
 """Package layout beyond pyproject.toml: the repository keeps the Hydra configs in ``conf/`` at
 its root, and the wheel carries them inside the package as ``nser/conf`` (package data), so an
-installed nser finds them wherever it lives (``nser.core.job.find_conf_dir``)."""
+installed nser finds them wherever it lives (``nser.app.job.find_conf_dir``)."""
 
 from setuptools import find_namespace_packages, find_packages, setup
 

@@ -27,9 +27,9 @@ import numpy as np
 import pandas as pd
 from omegaconf import DictConfig
 
+from nser.app.job import cli, to_container
 from nser.core.errors import ConfigError, DataError
 from nser.core.io import atomic_write_bytes
-from nser.core.job import cli, to_container
 from nser.geometry.obb import PART_BACK, PART_FRONT
 from nser.geometry.split import split_by_front_point
 
@@ -288,7 +288,7 @@ def run(cfg: DictConfig, out: Path) -> dict:
                     f"points file {pf} lacks the columns {sorted(missing)} (needs image,x,y)."
                 )
             points = {Path(str(r.image)).stem: (float(r.x), float(r.y)) for r in table.itertuples()}
-        else:  # (a list of two finite numbers: nser.core.schema; inside each frame: below)
+        else:  # (a list of two finite numbers: nser.app.schema; inside each frame: below)
             points = None
         todo = []  # every point checked before any part map is written
         for i, f in enumerate(ann.frames):

@@ -2,7 +2,7 @@
 
 - ``benchmark=latency`` (default): paper Table 4 — per-frame latency of the teacher paths and the
   students over the same 640×360 twin frames, 30 trials after warm-up, on the CPU and on CUDA
-  when present, with parameters, FLOPs and peak memory (:mod:`nser.perf`).
+  when present, with parameters, FLOPs and peak memory (:mod:`nser.app.perf`).
 - ``benchmark=render``: frames/s of the twin at the configured resolution for each render quality,
   with RGB (room + objects) and ground truth only (objects), over the same poses.
 
@@ -20,10 +20,10 @@ from typing import Any
 
 from omegaconf import DictConfig
 
+from nser.app.job import cli, machine_info, to_container
+from nser.app.perf import latency_stats
 from nser.core.errors import check_choice, check_range
 from nser.core.io import atomic_write_text, write_json
-from nser.core.job import cli, machine_info, to_container
-from nser.perf import latency_stats
 
 MODES = ("latency", "render")
 log = logging.getLogger("nser")
@@ -60,10 +60,10 @@ def bench_render(cfg: DictConfig) -> dict[str, Any]:
 
 
 def bench_latency(cfg: DictConfig, out: Path) -> dict[str, Any]:
-    """Table 4: every evaluator over the same frames, per device (see :mod:`nser.perf`)."""
+    """Table 4: every evaluator over the same frames, per device (see :mod:`nser.app.perf`)."""
     import torch
 
-    from nser import perf
+    from nser.app import perf
 
     b = cfg.benchmark
     check_range("benchmark.trials", int(b.trials), 1, 10_000)

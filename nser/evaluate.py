@@ -25,18 +25,18 @@ from typing import Any
 import pandas as pd
 from omegaconf import DictConfig
 
+from nser.app.evaluation import flight_name, write_latency
+from nser.app.job import cli, parallel, to_container
+from nser.app.schema import validate_config
 from nser.core.errors import ConfigError, DataError
 from nser.core.io import atomic_write_text, read_json, write_json
-from nser.core.job import cli, parallel, to_container
 from nser.core.resume import check_folder, config_key, identify_files, without_unkeyed
-from nser.core.schema import validate_config
 from nser.flight.goal import save_goal
-from nser.flight.latency import suite_latency
 from nser.flight.loop import fly
 from nser.flight.session import Session, build_session
+from nser.report.evaluation import report
 from nser.report.metrics import error_source, log_metrics, metrics_document
-from nser.report.plots import evolution_plot, trajectories_plot
-from nser.report.tables import percent, status_table, table3, table3_vs_paper
+from nser.report.tables import percent
 from nser.sim.poses import run_seed
 
 log = logging.getLogger(__name__)
@@ -52,10 +52,6 @@ def _session(cfg: dict) -> Session:
             _SESSION[1].backend.close()
         _SESSION = (key, build_session(cfg))
     return _SESSION[1]
-
-
-def flight_name(pose: str, k: int) -> str:
-    return f"{pose}_{k:03d}"
 
 
 def fly_one(cfg: dict, pose: str, k: int, flights_dir: str) -> dict:
@@ -167,7 +163,7 @@ def from_checkpoint(c: dict, overrides: list[str]) -> dict:
             )
         import yaml
 
-        from nser.core.job import CONF_DIR
+        from nser.app.job import CONF_DIR
 
         student = yaml.safe_load((Path(CONF_DIR) / "controller" / "student.yaml").read_text())
         c["controller"] = {**student, "checkpoint": str(ckpt)}
@@ -313,59 +309,6 @@ def run(cfg: DictConfig, out: Path) -> dict:
         "objective": m["error_px"],
         "latency": lat,
     }
-
-
-def write_latency(path: Path, flights_dir: Path, jobs: list[tuple[str, int]]) -> dict:
-    """``latency.json``: the controller's per-frame latency in the loop (wall clock, so apart
-    from the reproducible ``metrics.json``) over the suite's flight logs; returns its totals."""
-    logs: dict[str, list[pd.DataFrame]] = {}
-    for p, k in jobs:
-        f = flights_dir / f"{flight_name(p, k)}.csv"
-        try:
-            df = pd.read_csv(f, usecols=lambda c: c in ("ctrl_ms", "delay_ms"))
-        except pd.errors.EmptyDataError:  # a flight that logged no frame
-            continue
-        logs.setdefault(p, []).append(df)
-    doc = suite_latency(logs)
-    write_json(path, doc)
-    return doc["all"]
-
-
-def report(out: Path, doc: dict, c: dict) -> None:
-    """Table and plots of one evaluation folder."""
-    label = f"{doc.get('label', doc['controller'])} ({doc['perception']})"
-    role = {"teacher": "teacher", "student": "student"}.get(doc["controller"])
-    paper = (
-        "\n## Beside the paper's Table 3 (simulation)\n\n" + table3_vs_paper([(label, role, doc)])
-        if role and doc.get("ibvs_mode") != "classical"
-        else ""
-    )
-    atomic_write_text(
-        out / "table.md",
-        f"# Evaluation: {label}\n\n"
-        + table3([doc], [label])
-        + "\nStatus counts:\n\n"
-        + status_table([doc], [label])
-        + paper,
-    )
-    logs: dict[str, list[pd.DataFrame]] = {p: [] for p in doc["poses"]}
-    for f in sorted((out / "flights").glob("*.csv")):
-        pose = f.stem.rsplit("_", 1)[0]
-        if pose in logs:
-            df = pd.read_csv(f)
-            if not df.empty:
-                logs[pose].append(df)
-    room, goal = c["sim"]["room"], c["sim"]["goal"]
-    car = tuple(doc.get("car_size_m") or (0.23, 0.16))
-    trajectories_plot(
-        logs,
-        out / "trajectories.png",
-        tuple(room["carpet_size"]),
-        car,
-        (goal["x"], goal["y"], goal["yaw_deg"]),
-        title=f"Top-view trajectories — {label}",
-    )
-    evolution_plot(logs, out / "evolution.png", title=f"Commands and error over time — {label}")
 
 
 def main() -> Any:

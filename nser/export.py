@@ -13,8 +13,8 @@ from typing import Any
 import numpy as np
 from omegaconf import DictConfig
 
+from nser.app.job import cli
 from nser.core.errors import ConfigError, DataError, check_choice
-from nser.core.job import cli
 from nser.flight.student_controller import load_student
 
 

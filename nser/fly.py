@@ -10,8 +10,8 @@ from typing import Any
 import pandas as pd
 from omegaconf import DictConfig
 
+from nser.app.job import cli, to_container
 from nser.core.io import atomic_write_text
-from nser.core.job import cli, to_container
 from nser.flight.goal import save_goal
 from nser.flight.latency import latency_summary
 from nser.flight.loop import fly

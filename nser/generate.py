@@ -20,9 +20,9 @@ from typing import Any
 import numpy as np
 from omegaconf import DictConfig
 
+from nser.app.job import cli, parallel, to_container
 from nser.core.errors import ConfigError
 from nser.core.io import atomic_dir, remove_stale_temporaries
-from nser.core.job import cli, parallel, to_container
 from nser.core.resume import config_key, identify_files, without_unkeyed
 from nser.data.runs import (
     RUN_FORMAT_VERSION,
@@ -51,7 +51,7 @@ def teacher_specs(g: Mapping, t: Mapping) -> list[dict]:
     specs = []
     n, n_val = int(t["runs_per_pose"]), int(t.get("val_runs_per_pose", 0))
     dist = DisturbanceConfig.from_config(t.get("disturbance"))
-    every = int(t.get("record_every", 1))  # (types and ranges: nser.core.schema, at job start)
+    every = int(t.get("record_every", 1))  # (types and ranges: nser.app.schema, at job start)
     for pose in t["poses"]:
         for k in range(n):
             spec = {
@@ -334,7 +334,7 @@ def _check_writable(root: Path) -> None:
 
 
 def run(cfg: DictConfig, out: Path) -> dict:
-    g = cfg.generate  # (checked by nser.core.schema before the job starts)
+    g = cfg.generate  # (checked by nser.app.schema before the job starts)
     teacher = cfg.get("controller") is not None
     specs = teacher_specs(g, g.teacher) if teacher else run_specs(g, cfg.sim)
     if not specs:

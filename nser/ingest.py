@@ -16,8 +16,8 @@ from typing import Any
 
 from omegaconf import DictConfig
 
+from nser.app.job import cli, to_container
 from nser.core.io import remove_stale_temporaries
-from nser.core.job import cli, to_container
 from nser.data.ingest import import_source
 
 log = logging.getLogger(__name__)

@@ -22,9 +22,9 @@ import numpy as np
 import pandas as pd
 from omegaconf import DictConfig
 
+from nser.app.job import cli, to_container
 from nser.core.errors import ConfigError, DataError
 from nser.core.io import atomic_write_text, read_json, write_json
-from nser.core.job import cli, to_container
 from nser.core.resume import check_folder, file_sha1, identify_files, without_unkeyed
 from nser.data.runs import check_run, read_table
 from nser.flight.controllers import TeacherController, build_perception

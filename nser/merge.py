@@ -18,9 +18,9 @@ from typing import Any
 
 from omegaconf import DictConfig
 
+from nser.app.job import cli, to_container
 from nser.core.errors import ConfigError, DataError
 from nser.core.io import read_json, write_json
-from nser.core.job import cli, to_container
 
 log = logging.getLogger(__name__)
 
@@ -147,7 +147,8 @@ def part_flights(d: Path, doc: dict) -> list[tuple[dict, Path]]:
 
 
 def run(cfg: DictConfig, out: Path) -> dict:
-    from nser.evaluate import report, write_latency
+    from nser.app.evaluation import write_latency
+    from nser.report.evaluation import report
     from nser.report.metrics import metrics_document
     from nser.report.tables import percent
 

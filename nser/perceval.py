@@ -19,9 +19,9 @@ import cv2
 import pandas as pd
 from omegaconf import DictConfig
 
+from nser.app.job import cli, to_container
 from nser.core.errors import ConfigError
 from nser.core.io import atomic_write_bytes, atomic_write_text
-from nser.core.job import cli, to_container
 from nser.data.ground_truth import read_truth
 from nser.perception.evaluation import (
     KEYPOINT_THRESHOLD_PX,

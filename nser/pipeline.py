@@ -5,7 +5,7 @@ teacher flights → label → train the student (sim) → teacher flights and la
 twin → fine-tune → evaluate the teacher (oracle and learned) and the student (sim; shifted,
 zero-shot and fine-tuned) → benchmark → report (``report.md``, ``report.html``).
 
-Every stage is the job a user would run (:mod:`nser.stages`), cached under a hash of its
+Every stage is the job a user would run (:mod:`nser.app.stages`), cached under a hash of its
 configuration and resumed after an interruption; ``pipeline.stages=[...]`` runs a subset (and
 what it needs). ``pipeline.json`` records each stage's folder, status and time.
 """
@@ -22,10 +22,10 @@ from typing import Any
 
 from omegaconf import DictConfig, OmegaConf
 
-from nser import stages as st
+from nser.app import stages as st
+from nser.app.job import cli, git_commit, machine_info, to_container
 from nser.core.errors import ConfigError, NserError
 from nser.core.io import atomic_write_text, read_json, write_json
-from nser.core.job import cli, git_commit, machine_info, to_container
 
 log = logging.getLogger("nser")
 

@@ -23,9 +23,9 @@ from typing import Any
 import numpy as np
 from omegaconf import DictConfig
 
+from nser.app.job import cli, to_container
 from nser.core.errors import ConfigError, check_choice, check_range
 from nser.core.io import atomic_dir, atomic_write_text, write_json
-from nser.core.job import cli, to_container
 from nser.data.runs import RunWriter, check_run, spec_hash
 from nser.render.blender import CARPETS, Camera, render, scene_description, worker_command
 from nser.render.compare import twin_agreement, write_png

@@ -16,8 +16,8 @@ from typing import Any
 
 from omegaconf import DictConfig
 
+from nser.app.job import cli, to_container
 from nser.core.errors import check_choice
-from nser.core.job import cli, to_container
 from nser.core.resume import RESUME_FILE, check_folder, file_sha1, identify_files
 
 log = logging.getLogger(__name__)

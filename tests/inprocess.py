@@ -16,7 +16,7 @@ from pathlib import Path
 from hydra import compose, initialize_config_dir
 from hydra.core.global_hydra import GlobalHydra
 
-from nser.core.job import CONF_DIR, execute
+from nser.app.job import CONF_DIR, execute
 
 
 def compose_job(job: str, *overrides: str):

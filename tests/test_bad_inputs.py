@@ -16,8 +16,8 @@ import numpy as np
 import pytest
 from inprocess import run_in_process
 
+from nser.app.schema import RULES, Real, problems, register, validate_config
 from nser.core.errors import ConfigError
-from nser.core.schema import RULES, Real, problems, register, validate_config
 
 TINY = ["camera.width=64", "camera.height=36"]
 GEN = ["preset=quick", *TINY, "generate.progress=false", "generate.workers=1"]
@@ -138,7 +138,7 @@ def test_the_two_hangs_are_refused_in_under_a_second(tmp_path, monkeypatch, caps
     """Timed from the job's start (the composed config in hand) to its refusal."""
     from inprocess import compose_job
 
-    from nser.core.job import execute
+    from nser.app.job import execute
     from nser.evaluate import run
 
     cfg = compose_job("evaluate", *EVAL, override)
@@ -254,7 +254,7 @@ def test_every_shipped_configuration_is_valid():
     from inprocess import compose_job
     from omegaconf import OmegaConf
 
-    from nser.core.job import CONF_DIR
+    from nser.app.job import CONF_DIR
 
     conf = Path(CONF_DIR)
     combos = [  # every option of every group the flight jobs use, as shipped

@@ -17,10 +17,10 @@ from hydra.core.global_hydra import GlobalHydra
 from lightning.pytorch.callbacks import Callback
 from omegaconf import OmegaConf
 
+from nser.app.job import CONF_DIR, command_name
 from nser.core.errors import ConfigError
-from nser.core.job import CONF_DIR, command_name
 
-# every job: a top-level module of the package whose main() is a Hydra entry point (nser.core.job.cli)
+# every job: a top-level module of the package whose main() is a Hydra entry point (nser.app.job.cli)
 JOBS = tuple(
     sorted(
         f.stem
@@ -277,7 +277,7 @@ def test_required_init_checkpoint_of_fine_tuning_stays_required():
     # the two student experiments still share their settings
     ft = _compose("experiment=student_finetune_real", "init_checkpoint=x.ckpt")
     assert ft.callbacks.early_stopping.patience == 3 and ft.model.arch == "student"
-    from nser.core.job import check_required
+    from nser.app.job import check_required
 
     with pytest.raises(ConfigError, match=r"init_checkpoint must be set.*init_checkpoint=VALUE"):
         check_required(cfg)

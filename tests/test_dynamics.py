@@ -250,7 +250,7 @@ def test_latency_changes_the_flight_and_none_logs_zero_delay():
 
 
 def test_job_validation_names_bad_latency_and_ranges_before_any_work():
-    from nser.core.schema import validate_config
+    from nser.app.schema import validate_config
 
     cfg = _resolve(job_config("evaluate", "flight=random"))
     validate_config(cfg)  # the shipped ranges are valid

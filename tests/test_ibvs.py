@@ -501,7 +501,7 @@ def test_property_authors_conversion_matches_scalar_rule(v: tuple) -> None:
 def test_teacher_authors_config_is_the_authors_conversion() -> None:
     from hydra import compose, initialize_config_dir
 
-    from nser.core.job import CONF_DIR
+    from nser.app.job import CONF_DIR
     from nser.flight.controllers import command_config
 
     with initialize_config_dir(str(CONF_DIR), version_base=None):

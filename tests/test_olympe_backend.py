@@ -846,7 +846,7 @@ def test_a_failing_hover_does_not_skip_the_landing(tmp_path):
 
 @pytest.fixture
 def job_sigterm():
-    """The job layer's SIGTERM handler (nser.core.job): SIGTERM unwinds as SystemExit(143)."""
+    """The job layer's SIGTERM handler (nser.app.job): SIGTERM unwinds as SystemExit(143)."""
     import signal
 
     old = signal.signal(signal.SIGTERM, lambda *_: sys.exit(128 + signal.SIGTERM))

@@ -82,7 +82,7 @@ def test_installed_wheel_runs_a_job_from_an_unrelated_folder(wheel, tmp_path):
         )
 
     where = run(
-        str(py), "-c", "import nser, nser.core.job as j; print(nser.__file__); print(j.CONF_DIR)"
+        str(py), "-c", "import nser, nser.app.job as j; print(nser.__file__); print(j.CONF_DIR)"
     )
     assert where.returncode == 0, where.stderr
     pkg, conf = where.stdout.split()

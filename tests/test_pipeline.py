@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 from conftest import run_job
 
-from nser import stages
+from nser.app import stages
 from nser.core.errors import ConfigError
 
 # a list value in an override too: stage commands are printed verbatim (not as rich markup)
@@ -100,7 +100,7 @@ def test_stage_hash_composes_inside_a_running_hydra_app():
     from hydra import initialize_config_dir
     from hydra.core.global_hydra import GlobalHydra
 
-    from nser.core.job import CONF_DIR
+    from nser.app.job import CONF_DIR
 
     outside = stages.resolved_config("generate", ["preset=quick"])
     with initialize_config_dir(str(Path(CONF_DIR).resolve()), version_base="1.3"):

@@ -68,7 +68,7 @@ def test_onnx_controller_rejects_bf16(tmp_path):
 
 
 def test_speedups_compare_bf16_like_for_like():
-    from nser.perf import speedups
+    from nser.app.perf import speedups
 
     res = {
         "teacher_full": {"avg_ms": 400.0},

@@ -184,7 +184,7 @@ def test_frames_of_another_configuration_are_not_reused(tmp_path):
 
 def test_pipeline_leaves_the_heldout_stages_out_without_bpy(monkeypatch):
     import nser.render.blender as blender
-    from nser import stages
+    from nser.app import stages
 
     names = stages.closure(["eval_heldout"])
     assert names[-2:] == ["render_heldout", "eval_heldout"] and "train_yolo" in names
@@ -197,7 +197,7 @@ def test_pipeline_leaves_the_heldout_stages_out_without_bpy(monkeypatch):
 
 
 def test_heldout_stages_compose_with_the_pipeline_preset():
-    from nser import stages
+    from nser.app import stages
 
     fake = {
         "render_heldout": {"run_dir": "/x/runs/heldout_blender"},
@@ -251,7 +251,7 @@ def test_report_shows_the_heldout_perception(tmp_path):
 
 def test_every_stage_has_a_pipeline_overrides_entry():
     """``pipeline.overrides`` is a struct: a stage missing there cannot be given overrides."""
-    from nser import stages
+    from nser.app import stages
 
     overrides = OmegaConf.load(CONF / "pipeline.yaml")["pipeline"]["overrides"]
     assert set(stages.STAGE_NAMES) <= set(overrides)

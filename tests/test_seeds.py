@@ -7,7 +7,7 @@ import json
 import pytest
 from conftest import run_job
 
-from nser import stages
+from nser.app import stages
 from nser.core.errors import ConfigError
 from nser.pipeline import _seed_args, _seeds
 from nser.report.seeds import across_seeds, seeds_summary, seeds_table

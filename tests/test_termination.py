@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from nser.core.errors import ConfigError
-from nser.flight.termination import Termination, TerminationConfig
+from nser.ibvs.termination import Termination, TerminationConfig
 
 DT = 1 / 15
 ZERO = np.zeros(3, int)

@@ -66,7 +66,7 @@ def wandb_run(frames, tmp_path_factory) -> Path:
 
 # --- tracking ---------------------------------------------------------------------------------
 def test_wandb_offline_run_records_config_commit_and_metrics(wandb_run):
-    from nser.core.job import git_commit
+    from nser.app.job import git_commit
 
     commit = git_commit()
     s = json.loads((wandb_run / "summary.json").read_text())
@@ -173,8 +173,8 @@ def test_yolo_epochs_go_through_the_same_loggers(tmp_path, caplog):
     import numpy as np
     from lightning.pytorch.loggers import CSVLogger
 
-    from nser.training.yolo import train_yolo
     from nser.training.tracking import finish_loggers
+    from nser.training.yolo import train_yolo
 
     rng = np.random.default_rng(0)
     for split in ("train", "val"):

@@ -433,8 +433,8 @@ def test_shifted_twin_applies_its_appearance(sim_cfg, camera_cfg):
 
 
 def test_job_config_check_names_bad_scene_files(sim_cfg, camera_cfg, tmp_path):
-    """Every job checks the scene files at its start (nser.core.schema), before any work."""
-    from nser.core.schema import validate_config
+    """Every job checks the scene files at its start (nser.app.schema), before any work."""
+    from nser.app.schema import validate_config
 
     cfg = {"sim": copy.deepcopy(sim_cfg), "camera": dict(camera_cfg)}
     validate_config(cfg)  # the default scene: nothing to read

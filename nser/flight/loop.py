@@ -29,7 +29,7 @@ import numpy as np
 from nser.core.errors import ConfigError
 from nser.flight.latency import LatencyConfig
 from nser.flight.safety import SafetyStop
-from nser.flight.termination import Termination, TerminationConfig
+from nser.ibvs.termination import Termination, TerminationConfig
 from nser.perception.base import Observation, Perception
 
 log = logging.getLogger(__name__)

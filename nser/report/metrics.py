@@ -30,9 +30,9 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from nser.flight.termination import SUCCESS, TerminationConfig
 from nser.geometry.camera import pixel_scale
 from nser.geometry.iou import bbox_iou, quad_iou
+from nser.ibvs.termination import SUCCESS, TerminationConfig
 
 LAST_S = 3.0
 METRIC_KEYS = ("error_px", "iou", "iou_bbox", "time_s", "distance_m")

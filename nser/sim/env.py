@@ -36,7 +36,7 @@ def default_config(group: str, name: str) -> dict[str, Any]:
     """A config file of the package (``conf/<group>/<name>.yaml``), resolved, as a dict."""
     from omegaconf import OmegaConf
 
-    from nser.core.job import CONF_DIR
+    from nser.core.paths import CONF_DIR
 
     path = f"{CONF_DIR}/{group}/{name}.yaml"
     return OmegaConf.to_container(OmegaConf.load(path), resolve=True)  # type: ignore[return-value]

@@ -27,7 +27,7 @@ import yaml
 
 from nser.core.errors import ConfigError
 from nser.core.io import atomic_write_text
-from nser.core.job import git_commit
+from nser.core.paths import git_commit
 
 log = logging.getLogger(__name__)
 

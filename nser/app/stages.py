@@ -254,7 +254,7 @@ def resolved_config(job: str, args: Sequence[str]) -> dict[str, Any] | None:
     from hydra.core.hydra_config import HydraConfig
     from omegaconf import OmegaConf
 
-    from nser.core.job import CONF_DIR
+    from nser.app.job import CONF_DIR
 
     saved = HydraConfig.instance().cfg  # compose() must not disturb the running job
     gh = GlobalHydra.instance()

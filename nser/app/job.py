@@ -16,7 +16,6 @@ import os
 import platform
 import signal
 import socket
-import subprocess
 import sys
 import time
 from collections.abc import Callable
@@ -27,26 +26,10 @@ from omegaconf import DictConfig, OmegaConf
 
 from nser.core.errors import NserError
 from nser.core.io import write_json
+from nser.core.paths import CONF_DIR, find_conf_dir, git_commit  # noqa: F401  (the jobs' config folder)
 
 log = logging.getLogger("nser")
 
-
-def find_conf_dir() -> Path:
-    """The Hydra configs wherever nser is installed: ``nser/conf`` inside the package (a wheel or
-    ``pip install .``: the repository's ``conf/`` is mapped there as package data), else the
-    checkout's ``conf/`` beside the package (editable install, source tree)."""
-    pkg = Path(__file__).resolve().parents[1]
-    candidates = [pkg / "conf", pkg.parent / "conf"]
-    for cand in candidates:
-        if (cand / "train.yaml").is_file():
-            return cand
-    raise FileNotFoundError(
-        f"nser's configs are missing (looked in {', '.join(map(str, candidates))}); reinstall the "
-        "package (`pip install nser` or `pip install -e .` in a checkout)."
-    )
-
-
-CONF_DIR = str(find_conf_dir())
 
 # ``${nser.suffix:x}`` → "_x" (or "" for an empty x): folder names that depend on a choice
 if not OmegaConf.has_resolver("nser.suffix"):
@@ -68,24 +51,6 @@ if not OmegaConf.has_resolver("nser.ifset"):
     OmegaConf.register_new_resolver(
         "nser.ifset", lambda value, a, b: a if value not in (None, "", "null") else b
     )
-
-
-def git_commit() -> str | None:
-    """The commit of the source tree, for provenance (None outside a git checkout)."""
-    root = Path(__file__).resolve().parents[2]
-    if not (root / ".git").exists():  # an installed wheel: no source tree to ask
-        return None
-    try:
-        out = subprocess.run(
-            ["git", "rev-parse", "HEAD"],
-            cwd=root,
-            capture_output=True,
-            text=True,
-            timeout=5,
-        )
-        return out.stdout.strip() if out.returncode == 0 else None
-    except (OSError, subprocess.SubprocessError):
-        return None
 
 
 def output_dir() -> Path:
@@ -188,7 +153,7 @@ def execute(name: str, cfg: DictConfig, run: Callable[[DictConfig, Path], dict])
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     try:
-        from nser.core.schema import validate_config
+        from nser.app.schema import validate_config
 
         check_required(cfg)
         validate_config(cfg)  # types, ranges and finiteness of every key, before any work starts
