@@ -6,7 +6,7 @@
 - ``benchmark=render``: frames/s of the twin at the configured resolution for each render quality,
   with RGB (room + objects) and ground truth only (objects), over the same poses.
 
-Writes ``benchmark.json`` (DESIGN §6 layout: per evaluator avg/std/median/min/max ms and fps,
+Writes ``benchmark.json`` (the layout of docs/benchmark.md: per evaluator avg/std/median/min/max ms and fps,
 params and GFLOPs, plus the machine and the device) and, for latency, ``latency.md`` (Table 4).
 """
 

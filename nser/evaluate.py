@@ -1,7 +1,7 @@
 """``python -m nser.evaluate``: the 8-pose suite — N seeded runs a pose in worker processes.
 
 Writes ``flights/<pose>_<k>.csv|json`` (one per flight, atomically; a re-run into the same
-``hydra.run.dir`` resumes and skips finished flights), ``metrics.json`` (DESIGN §6), a markdown
+``hydra.run.dir`` resumes and skips finished flights), ``metrics.json`` (docs/results_method.md), a markdown
 table in the layout of paper Table 3, and the trajectory and evolution plots.
 
 Fan-out: ``eval.poses`` and ``eval.run_offset`` select a part of the suite, so parts run as

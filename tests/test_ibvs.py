@@ -28,7 +28,7 @@ from nser.ibvs.commands import _UNCLAMPED_GUARD as UNCLAMPED_GUARD
 from nser.ibvs.law import MAX_COND, condition_number
 
 SIMPLE = Intrinsics(640, 360, 500.0, 320.0, 180.0)  # round numbers for hand computations
-ANAFI = Intrinsics(640, 360, 465.603, 320.0, 180.0)  # DESIGN §3
+ANAFI = Intrinsics(640, 360, 465.603, 320.0, 180.0)  # docs/design.md
 
 
 def box(cx: float, cy: float, w: float, h: float) -> np.ndarray:

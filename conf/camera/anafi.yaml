@@ -1,4 +1,4 @@
-# Parrot Anafi stream as used by the authors: HFOV 69° → f = 465.6 px at 640×360 (DESIGN §3).
+# Parrot Anafi stream as used by the authors: HFOV 69° → f = 465.6 px at 640×360 (docs/design.md).
 width: 640
 height: 360
 hfov_deg: 69.0

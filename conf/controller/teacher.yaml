@@ -1,4 +1,4 @@
-# NSER-IBVS teacher: ordered oriented-box keypoints → reduced IBVS law → PCMD (DESIGN §3–§4).
+# NSER-IBVS teacher: ordered oriented-box keypoints → reduced IBVS law → PCMD (docs/design.md).
 name: teacher
 label: NSER-IBVS
 ibvs:

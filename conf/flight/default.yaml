@@ -1,4 +1,4 @@
-# The closed loop (DESIGN §4): rates and the paper's termination rules.
+# The closed loop (docs/design.md): rates and the paper's termination rules.
 gimbal_deg: 45
 frame_period_s: 0.06666666666666667   # 30 fps stream processed every other frame
 command_duration_s: 0.15               # each command lasts 0.15 s

@@ -1,4 +1,4 @@
-# The embedded pybullet digital twin of the paper's test room (DESIGN §1, §3, §5).
+# The embedded pybullet digital twin of the paper's test room (docs/design.md).
 name: twin
 renderer: tiny          # tiny (TinyRenderer, default) | egl (needs Mesa EGL) | auto
 quality: low            # low | high (the paper's two render configurations)
@@ -7,7 +7,7 @@ distractors: 0          # random primitive objects on the carpet (kept 0.9 m fro
 camera_offset: [0.0, 0.0, 0.0]   # camera position in the drone body frame (m)
 car:
   urdf: racecar/racecar.urdf     # from pybullet_data, or a path to your own URDF
-  scale: 0.51                    # goal view ≈ 47 px wide like the authors' goal box (DESIGN §5)
+  scale: 0.51                    # goal view about as wide as the authors' goal box (docs/design.md)
   yaw_deg: 0.0                   # the car's front points toward +x
 target:                          # your own car from a mesh file instead of car.urdf (docs/user_scene.md)
   mesh: null                     # OBJ (+MTL, textures) | GLB/GLTF | STL | PLY; FBX: `assimp export car.fbx car.glb`
@@ -44,7 +44,7 @@ qualities:
     interpolation: linear
     floor_shadow: 0.45           # soft contact shadow of the car on the floor
     lighting: {shadow: 1, ambient: 0.45, diffuse: 0.65, specular: 0.15, direction: [0.3, -0.4, 1.0], position: [0.3, -0.4, 2.8]}
-# The start poses of DESIGN §3 (authors' Sphinx configs; +y is the car's left, yaw CCW from +x)
+# The start poses of docs/design.md (authors' Sphinx configs; +y is the car's left, yaw CCW from +x)
 poses:
   up_left: {x: 1.0, y: 1.0, yaw_deg: -135}
   up_right: {x: 1.0, y: -1.0, yaw_deg: 135}

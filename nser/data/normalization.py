@@ -2,7 +2,7 @@
 
 The student ends in tanh, so the teacher's commands are mapped affinely per axis from
 ``[lo, hi]`` onto ``[−1, 1]`` (values outside are clipped) and mapped back at inference.
-Axes are ordered (roll, pitch, yaw) = the paper's (vx, vy, wz) (DESIGN §3).
+Axes are ordered (roll, pitch, yaw) = the paper's (vx, vy, wz) (docs/design.md).
 
 The bounds travel with a trained student (its checkpoint hyper-parameters), so a checkpoint
 de-normalises by itself; a student must never be run with bounds other than its own.

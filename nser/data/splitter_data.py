@@ -12,7 +12,7 @@ nothing to split and the teacher never calls the splitter.
 
 Two input modes: ``full`` feeds the whole frame (optionally resized to ``full_size`` = (H, W));
 ``roi`` crops a square around the car mask's bounding box with a margin and resizes it to
-``roi_size``: ≈ 15× cheaper on a CPU (DESIGN §5) at the same car resolution. The crop / paste
+``roi_size``: far cheaper on a CPU at the same car resolution. The crop / paste
 functions here are pure so that inference (:mod:`nser.perception.splitter`) uses the very same.
 """
 

@@ -1,7 +1,7 @@
 """One loop for every backend and controller: take-off/hover, gimbal tilt, then per processed
 frame perceive → command → send, until a termination rule fires; then land.
 
-Rates (DESIGN §4): the 30 fps stream is processed every other frame (``frame_period_s`` ≈ 1/15 s)
+Rates (docs/design.md): the 30 fps stream is processed every other frame (``frame_period_s`` ≈ 1/15 s)
 and each command lasts ``command_duration_s`` = 0.15 s (it expires into a hover if no new command
 arrives). A lost target gives a zero command (hover) while the timers keep running. A ``monitor``
 perception (the oracle in the twin) measures the image error of any controller for the metrics.

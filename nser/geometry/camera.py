@@ -1,6 +1,6 @@
 """Pinhole camera model of the Anafi stream and the gimbal-stabilised camera pose (pure numpy).
 
-Conventions (DESIGN §3): world z up, car at the origin facing +x; the camera frame is OpenCV's
+Conventions (docs/design.md): world z up, car at the origin facing +x; the camera frame is OpenCV's
 (x right, y down, z forward). Every pixel threshold of the paper is stated at 640 px width and is
 scaled with :func:`pixel_scale`.
 """

@@ -1,7 +1,7 @@
 """Oriented box of the car mask and the front-first clockwise order of its 4 corners.
 
 The IBVS features are the corners of the minimum-area rectangle of the car mask's largest
-contour (DESIGN §3). A rectangle alone is symmetric, so its corners would swap from frame to
+contour (docs/design.md). A rectangle alone is symmetric, so its corners would swap from frame to
 frame; the front/back part map (mask splitter or twin ground truth) breaks the symmetry: the two
 corners furthest along the back→front axis form the front edge. Image coordinates are OpenCV's
 (x right, y down); "clockwise" always means clockwise *on screen*, which in these coordinates is

@@ -1,4 +1,4 @@
-"""Camera-frame IBVS velocities ↔ Anafi piloting (PCMD) integer percentages (DESIGN §3).
+"""Camera-frame IBVS velocities ↔ Anafi piloting (PCMD) integer percentages (docs/design.md).
 
 roll = 100·vx/max_speed (+ = right), pitch = −100·vy/max_speed (+ = forward; camera y points
 down, i.e. backwards for a gimbal pitched down), yaw = 100·ωz/max_yaw_rate (+ = clockwise seen

@@ -1,4 +1,4 @@
-"""Mask splitter (paper §3.1, DESIGN §4): a small attention U-Net that splits the car mask into
+"""Mask splitter (paper §3.1, docs/design.md): a small attention U-Net that splits the car mask into
 its front and back parts, its constraint loss with a weight schedule, and its LightningModule.
 
 The teacher needs the front/back split only to order the oriented box's corners, so what matters

@@ -1,6 +1,6 @@
 """The student: a small CNN that regresses the teacher's PCMD commands from one RGB frame.
 
-``StudentNet`` is the paper's 1.7M-parameter network (DESIGN §4, paper "Teacher-Student Model
+``StudentNet`` is the paper's 1.7M-parameter network (docs/design.md, paper "Teacher-Student Model
 Distillation"); ``StudentFast`` is our cheaper variant with the same interface. Both take a
 3×224×224 RGB frame normalised with ImageNet statistics (:func:`nser.data.student_data.preprocess`)
 and output 3 values in [−1, 1] (tanh) for (roll, pitch, yaw) = the paper's (vx, vy, wz), which the

@@ -29,7 +29,7 @@ if TYPE_CHECKING:  # torch is imported lazily: the wrapper loads ultralytics onl
 
 log = logging.getLogger(__name__)
 
-CONF_GATE = 0.75  # a detection counts only at confidence ≥ 0.75 (DESIGN §4)
+CONF_GATE = 0.75  # a detection counts only at confidence ≥ 0.75 (docs/design.md)
 ARCH_YAML = "yolo11n-seg.yaml"
 
 

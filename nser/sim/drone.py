@@ -1,4 +1,4 @@
-"""Kinematic quadrotor driven by Anafi PCMD percentages (DESIGN §3).
+"""Kinematic quadrotor driven by Anafi PCMD percentages (docs/design.md).
 
 Roll/pitch percentages set a body-frame velocity target (100 % ↔ ``max_speed``) reached through a
 first-order lag; yaw percentage sets a yaw rate (100 % ↔ ``max_yaw_rate_deg``, + = clockwise seen

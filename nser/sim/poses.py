@@ -1,4 +1,4 @@
-"""Start and goal poses (DESIGN §3) and their seeded jitter. Values come from config
+"""Start and goal poses (docs/design.md) and their seeded jitter. Values come from config
 (``conf/sim/twin.yaml``: ``poses`` and ``goal``); this module only interprets them."""
 
 from __future__ import annotations

@@ -3,7 +3,7 @@ image of a plane is a homography of its texture, so each surface is one ``cv2.wa
 of a pre-shaded texture atlas.
 
 Exact for planes and several times cheaper than rasterising a full-screen textured floor with
-pybullet's TinyRenderer (DESIGN §5: ≈ 60 ms a frame there, ≈ 2–3 ms here). Diffuse shading
+pybullet's TinyRenderer (several times faster; docs/results.md). Diffuse shading
 from the ceiling light and the car's soft contact shadow do not depend on the viewpoint, so they
 are baked into the atlases once. Objects (car, distractors) are rendered by pybullet and drawn
 over the room: they stand inside it, so they are always nearer than the room surfaces.

@@ -2,7 +2,7 @@
 
 Only non-planar objects live in pybullet (the room is ray-cast, see :mod:`nser.sim.room`). The
 car is ``pybullet_data/racecar/racecar.urdf`` (a 1/10 RC car), scaled and placed so that its
-footprint centre sits at the world origin with its front toward +x (DESIGN §3).
+footprint centre sits at the world origin with its front toward +x (docs/design.md).
 """
 
 from __future__ import annotations

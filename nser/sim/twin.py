@@ -3,7 +3,7 @@
 Ground truth for every frame: the car mask, the front/back part map (the car's depth pixels
 unprojected into the car frame and split at its footprint centre), the optical-axis depth, car and
 drone poses, intrinsics and extrinsics. With ``rgb=False`` only the objects are rendered (the car
-needs no room to be segmented: ≈ 7 ms a frame at 640×360, DESIGN §5).
+needs no room to be segmented).
 """
 
 from __future__ import annotations
