@@ -55,12 +55,16 @@ if not OmegaConf.has_resolver("nser.ifset"):
 
 def output_dir() -> Path:
     """The current Hydra run folder (the working directory outside Hydra)."""
-    try:
-        from hydra.core.hydra_config import HydraConfig
+    from hydra.core.hydra_config import HydraConfig
 
-        return Path(HydraConfig.get().runtime.output_dir)
-    except (ImportError, ValueError):
+    # a config composed by Hydra's compose API (tests, in-process jobs) sets HydraConfig with no
+    # run folder: that is the working directory too
+    if not HydraConfig.initialized():
         return Path.cwd()
+    runtime = HydraConfig.get().runtime
+    if OmegaConf.is_missing(runtime, "output_dir"):
+        return Path.cwd()
+    return Path(runtime.output_dir)
 
 
 def machine_info() -> dict[str, Any]:
