@@ -42,6 +42,18 @@ def twin(sim_cfg, camera_cfg):
     t.close()
 
 
+@pytest.fixture(autouse=True)
+def _no_hydra_state_between_tests():
+    """A test that composes a config leaves Hydra's globals set (its overrides, a run folder of
+    '???'); the next test must not see them."""
+    yield
+    from hydra.core.global_hydra import GlobalHydra
+    from hydra.core.hydra_config import HydraConfig
+
+    GlobalHydra.instance().clear()
+    HydraConfig.instance().cfg = None
+
+
 PROCESS_NAMES = {"run_job", "subprocess", "Popen", "check_output"}
 
 

@@ -250,6 +250,7 @@ def test_empty_frame_table_is_refused(tmp_path, capsys, table, needle):
 # ---- the validation layer itself ---------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_every_shipped_configuration_is_valid():
     from inprocess import compose_job
     from omegaconf import OmegaConf

@@ -44,6 +44,7 @@ def checkpoint(tmp_path_factory, module) -> str:
     return str(path)
 
 
+@pytest.mark.slow
 def test_onnx_matches_torch(tmp_path, module):
     path = export_student_onnx(module, tmp_path / "s.onnx")
     assert path.is_file() and not list(tmp_path.glob("*.tmp"))  # written atomically

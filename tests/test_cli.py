@@ -138,6 +138,7 @@ class Probe(Callback):
         self.path.write_text(json.dumps(seen))
 
 
+@pytest.mark.slow
 def test_any_trainer_flag_and_a_config_callback_reach_the_trainer(frames, tmp_path, monkeypatch):
     """One tiny training: flags given with and without +, a callback from the command line; the
     job is named after the job (its log is train.log)."""
@@ -226,6 +227,7 @@ def test_every_trainer_config_key_is_a_trainer_argument():
         assert keys <= allowed, (f.name, keys - allowed)
 
 
+@pytest.mark.slow
 def test_debug_fast_dev_run_trains_one_batch(frames, tmp_path, monkeypatch):
     out = tmp_path / "dbg"
     code = run_app(
@@ -241,6 +243,7 @@ def test_debug_fast_dev_run_trains_one_batch(frames, tmp_path, monkeypatch):
     assert s["output_dir"] == str(out)
 
 
+@pytest.mark.slow
 def test_debug_profiler_writes_its_report_into_the_run_folder(frames, tmp_path, monkeypatch):
     out = tmp_path / "prof"
     code = run_app(
@@ -287,6 +290,7 @@ def test_required_init_checkpoint_of_fine_tuning_stays_required():
 
 
 # --- multiruns with a failed job --------------------------------------------------------------
+@pytest.mark.slow
 def test_multirun_records_a_failed_job_and_runs_the_others(frames, tmp_path, monkeypatch, capsys):
     """Job 0 is a user error (bounds from a checkpoint that is not given); job 1 trains."""
     sweep = tmp_path / "m"
@@ -377,6 +381,7 @@ def optuna_search(tmp_path, frames, monkeypatch, n: int, bounds: str, max_failur
     return code, study, sweep
 
 
+@pytest.mark.slow
 def test_optuna_marks_a_failed_trial_failed_and_finishes_the_others(frames, tmp_path, monkeypatch):
     from optuna.trial import TrialState
 

@@ -32,6 +32,7 @@ def dataset(tmp_path_factory) -> Path:
     return out
 
 
+@pytest.mark.slow
 def test_runs_agree_with_their_ground_truth(dataset):
     summary = json.loads((dataset / "summary.json").read_text())
     assert summary["status"] == "ok" and summary["runs"] == 4 and summary["frames_total"] == 24

@@ -633,6 +633,7 @@ def untrained_weights(tmp_path_factory):
     return weights
 
 
+@pytest.mark.slow
 def test_yolo_masks_on_import_are_not_ground_truth(outside_data, untrained_weights, tmp_path):
     cfg = ingest_cfg(
         outside_data["folder"], yolo_weights=str(untrained_weights), yolo_imgsz=64, max_frames=2
@@ -652,6 +653,7 @@ def test_yolo_masks_on_import_are_not_ground_truth(outside_data, untrained_weigh
         )
 
 
+@pytest.mark.slow
 def test_perceval_job_scores_an_untrained_yolo_and_refuses_the_oracle(
     outside_data, untrained_weights, tmp_path
 ):

@@ -29,6 +29,7 @@ def teacher_runs(tmp_path_factory):
     return out
 
 
+@pytest.mark.slow
 def test_teacher_flights_record_frames_and_commands(teacher_runs):
     s = json.loads((teacher_runs / "summary.json").read_text())
     assert s["kind"] == "teacher" and s["runs"] == 2

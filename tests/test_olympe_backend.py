@@ -1206,6 +1206,7 @@ def test_target_visibility_is_the_yolo_mask_large_enough():
         watch(Observation(0.0, None))
 
 
+@pytest.mark.slow
 def test_target_visibility_runs_a_real_yolo_model(tmp_path):
     """The watch built from perception=learned's config over a real (untrained) YOLO11n-seg:
     it finds nothing at the confidence gate, so the car counts as out of view."""

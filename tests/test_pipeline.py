@@ -55,6 +55,7 @@ def _pipeline(out, *extra):
     return json.loads((out / "pipeline.json").read_text())["stages"]
 
 
+@pytest.mark.slow
 def test_pipeline_caches_resumes_and_reports(tmp_path):
     out = tmp_path / "pl"
     first = _pipeline(out)

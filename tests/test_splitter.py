@@ -301,6 +301,7 @@ def _fit(module: SplitterModule, dm: SplitterDataModule, tmp_path_factory) -> di
     return {"before": before, "after": after, "trainer": trainer, "ckpt": ckpt}
 
 
+@pytest.mark.slow
 def test_training_lowers_the_loss_and_logs_metrics(trained):
     assert trained["after"] < 0.5 * trained["before"], (trained["before"], trained["after"])
     logged = trained["trainer"].callback_metrics

@@ -286,6 +286,7 @@ def test_datamodule_computed_bounds_and_split(table):
 
 
 # --- training ---------------------------------------------------------------------------------
+@pytest.mark.slow
 def test_tiny_training_lowers_val_loss_and_checkpoint_predicts(table, tmp_path):
     import lightning as L
 

@@ -65,6 +65,7 @@ def wandb_run(frames, tmp_path_factory) -> Path:
 
 
 # --- tracking ---------------------------------------------------------------------------------
+@pytest.mark.slow
 def test_wandb_offline_run_records_config_commit_and_metrics(wandb_run):
     from nser.app.job import git_commit
 
@@ -163,6 +164,7 @@ def test_wandb_auto_reads_a_settings_file_and_import_keeps_the_users_choice(monk
     assert os.environ["WANDB_MODE"] == "online" and _offline.WANDB_MODE_SET_HERE is False
 
 
+@pytest.mark.slow
 def test_yolo_epochs_go_through_the_same_loggers(tmp_path, caplog):
     """ultralytics' epochs land in nser's loggers (here the csv logger) via a trainer callback,
     and each epoch is one progress line in the log although YOLO_VERBOSE=false."""

@@ -30,6 +30,7 @@ def tiny_data(tmp_path_factory):
     return out
 
 
+@pytest.mark.slow
 def test_yolo_tiles_hold_the_car_at_native_scale(tiny_data, tmp_path):
     import cv2
 

@@ -24,6 +24,7 @@ from pathlib import Path
 from typing import Any
 
 import yaml
+from omegaconf import OmegaConf
 
 from nser.core.errors import ConfigError
 from nser.core.io import atomic_write_text
@@ -86,7 +87,8 @@ def hydra_context() -> dict[str, Any]:
         "multirun": multirun,
         "sweep_dir": str(hc.sweep.dir) if multirun else None,
         "job_num": int(hc.job.num) if multirun and hc.job.get("num") is not None else None,
-        "output_dir": str(hc.runtime.output_dir),
+        # None for a config composed by Hydra's compose API (no run folder: the working directory)
+        "output_dir": OmegaConf.select(hc, "runtime.output_dir", default=None),
         "task_overrides": list(hc.overrides.task),
     }
 
