@@ -386,6 +386,7 @@ def test_checkpoint_alone_picks_student_and_its_training_domain(wandb_run, tmp_p
     assert (used["camera"]["width"], used["camera"]["height"]) == (96, 54)  # from the label folder
 
 
+@pytest.mark.slow
 def test_checkpoint_config_precedence_and_errors(wandb_run):
     from nser.evaluate import from_checkpoint
 
