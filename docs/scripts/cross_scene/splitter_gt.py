@@ -1,0 +1,36 @@
+"""The splitter's per-part IoU given the true car mask (as nser.train reports it), per set.
+
+python outputs/cross_scene/splitter_gt.py CKPT OUT.json"""
+
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from nser.geometry.obb import PART_BACK, PART_FRONT
+from nser.perception.splitter import SplitterPredictor
+from nser.perception.yolo import mask_iou
+from nser.training.tasks import held_out_frames
+
+sp = SplitterPredictor(sys.argv[1])
+sets = {
+    "indomain": ["data/twin/quick_random/runs/val_0000", "data/twin/quick_random/runs/val_0001"],
+    "heldout_val": ["data/twin/heldout_val/runs/val_0000", "data/twin/heldout_val/runs/val_0001"],
+    "blender": ["outputs/second_renderer/heldout60/runs/heldout_blender"],
+}
+out = {}
+for name, runs in sets.items():
+    f, b = [], []
+    for rgb, part in held_out_frames([Path(r) for r in runs], 300):
+        pred = sp.predict(rgb, part > 0)
+        f.append(mask_iou(pred == PART_FRONT, part == PART_FRONT))
+        b.append(mask_iou(pred == PART_BACK, part == PART_BACK))
+    out[name] = {
+        "frames": len(f),
+        "iou_front": float(np.mean(f)),
+        "iou_back": float(np.mean(b)),
+        "iou_parts": float((np.mean(f) + np.mean(b)) / 2),
+    }
+    print(name, out[name], flush=True)
+Path(sys.argv[2]).write_text(json.dumps(out, indent=1))
