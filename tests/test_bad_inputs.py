@@ -251,11 +251,17 @@ def test_empty_frame_table_is_refused(tmp_path, capsys, table, needle):
 
 
 @pytest.mark.slow
-def test_every_shipped_configuration_is_valid():
+def test_every_shipped_configuration_is_valid(tmp_path, monkeypatch):
     from inprocess import compose_job
     from omegaconf import OmegaConf
 
     from nser.app.job import CONF_DIR
+    from nser.sim.heldout import write_heldout
+
+    # sim=heldout names files that `python -m nser.sim.heldout` writes (relative to the working
+    # directory, like all data): a fresh checkout has them only after that command
+    monkeypatch.chdir(tmp_path)
+    write_heldout(tmp_path / "data" / "heldout_scene")
 
     conf = Path(CONF_DIR)
     combos = [  # every option of every group the flight jobs use, as shipped
