@@ -8,17 +8,9 @@ and no interval, and not how many runs each row averages beyond its 8 poses × 1
 
 from __future__ import annotations
 
-_POSES = (
-    "up_left",
-    "up_right",
-    "front_left",
-    "front_right",
-    "left",
-    "right",
-    "down_left",
-    "down_right",
-    "mean",
-)
+from nser.sim.poses import POSE_NAMES
+
+_POSES = (*POSE_NAMES, "mean")  # the paper's rows: the 8 start poses, then their mean
 
 
 def _rows(values: list[tuple[float, float, float, float]]) -> dict[str, dict[str, float]]:
