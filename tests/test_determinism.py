@@ -9,6 +9,7 @@ import io
 from pathlib import Path
 
 import pandas as pd
+import pytest
 from conftest import CONF, run_job
 from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
@@ -40,6 +41,7 @@ def _fly_csv(session, cfg: dict, pose: str, seed: int) -> str:
     return pd.DataFrame(res.rows).to_csv(index=False, float_format="%.6g")
 
 
+@pytest.mark.slow
 def test_twin_flight_is_reproducible() -> None:
     with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
         raw = compose(config_name="fly", overrides=TINY)

@@ -203,6 +203,7 @@ def _flight(*overrides: str, seed: int = 1, pose: str = "left"):
         s.backend.close()
 
 
+@pytest.mark.slow
 def test_randomised_flight_is_reproducible_and_records_its_draws():
     """flight=random: latency drawn in 0–200 ms and a drawn drone, the same for the same seed
     (the log byte for byte, but the wall-clock ctrl_ms), recorded in the flight's dynamics."""

@@ -34,6 +34,7 @@ def _resolve(cfg: dict) -> dict:
 
 
 @pytest.mark.parametrize("pose", ["left", "front_right"])
+@pytest.mark.slow
 def test_short_low_resolution_flight_converges(pose):
     cfg = _resolve(job_config("fly", "camera.width=320", "camera.height=180"))
     s = build_session(cfg)
@@ -164,6 +165,7 @@ def test_disturbance_is_piecewise_constant_reproducible_and_clamped():
         DisturbanceConfig.from_config({"std": [1, 1, 1], "hold_steps": 0})
 
 
+@pytest.mark.slow
 def test_disturbed_teacher_flight_still_converges_and_logs_both_commands():
     """DART data collection: the sent command is noisy, the recorded one is the teacher's."""
     from nser.flight.disturbance import CommandDisturbance, DisturbanceConfig
@@ -182,6 +184,7 @@ def test_disturbed_teacher_flight_still_converges_and_logs_both_commands():
     assert (sent != cmd).any(axis=1).mean() > 0.5
 
 
+@pytest.mark.slow
 def test_record_every_renders_colour_only_for_recorded_frames():
     """Data collection renders colour (most of a twin flight's time) for the frames it keeps."""
     cfg = _resolve(job_config("fly", "camera.width=320", "camera.height=180"))

@@ -717,6 +717,7 @@ class LinkOracle:
         return self.oracle(Observation(obs.t, obs.rgb, part=part))
 
 
+@pytest.mark.slow
 def test_full_flight_in_the_twin_through_the_olympe_backend(tmp_path, sim_cfg, drone_cfg):
     from nser.sim.twin import Twin
 

@@ -197,6 +197,7 @@ def evaluation(tmp_path_factory) -> Path:
     return out
 
 
+@pytest.mark.slow
 def test_evaluate_resumes_and_extends_the_same_configuration(evaluation, tmp_path):
     copy = _copy(evaluation, tmp_path / "ev")
     flight = (copy / "flights" / "left_000.json").read_text()
@@ -229,6 +230,7 @@ def test_evaluate_refuses_a_folder_of_another_configuration(
     assert (copy / "metrics.json").read_text() == metrics
 
 
+@pytest.mark.slow
 def test_evaluate_refuses_another_goal_source(evaluation, tmp_path, capsys):
     copy = _copy(evaluation, tmp_path / "ev")
     goal = tmp_path / "goal.json"
@@ -336,6 +338,7 @@ def test_ctrl_c_ends_the_job_with_one_line(tmp_path):
     assert not any(_alive(w) for w in workers)
 
 
+@pytest.mark.slow
 def test_merge_refuses_parts_flown_with_different_goal_content(evaluation, tmp_path, capsys):
     goal = tmp_path / "goal.json"
     shutil.copy(evaluation / "goal.json", goal)

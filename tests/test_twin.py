@@ -67,6 +67,7 @@ def test_goal_view_from_behind_centred_at_authors_size(twin, sim_cfg):
     assert fr.rgb.shape == (360, 640, 3) and fr.rgb.dtype == np.uint8
 
 
+@pytest.mark.slow
 def test_high_quality_supersampled_ground_truth_agrees(sim_cfg, camera_cfg):
     from nser.sim.twin import Twin
 
