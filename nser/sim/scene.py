@@ -32,6 +32,17 @@ def _obj_bounds(path: str) -> tuple[np.ndarray, np.ndarray]:
     return a.min(0), a.max(0)
 
 
+def _free_spot(rng: np.random.Generator, carpet_size: tuple[float, float]) -> tuple[float, float]:
+    """A distractor's place on the carpet, clear of the car and of the flight area round it
+    (up to 50 draws; the last one stands if none is clear)."""
+    for _try in range(50):
+        x = rng.uniform(-carpet_size[0] / 2 + 0.2, carpet_size[0] / 2 - 0.2)
+        y = rng.uniform(-carpet_size[1] / 2 + 0.2, carpet_size[1] / 2 - 0.2)
+        if math.hypot(x, y) > 0.9:
+            break
+    return x, y
+
+
 @dataclass(frozen=True)
 class CarBody:
     """The car's body id and its footprint in the car frame (origin at the footprint centre)."""
@@ -218,11 +229,7 @@ class Scene:
                     pb.GEOM_SPHERE, radius=r, rgbaColor=col, physicsClientId=self.client
                 )
                 z = r
-            for _try in range(50):  # keep clear of the car and of the flight area behind it
-                x = rng.uniform(-carpet_size[0] / 2 + 0.2, carpet_size[0] / 2 - 0.2)
-                y = rng.uniform(-carpet_size[1] / 2 + 0.2, carpet_size[1] / 2 - 0.2)
-                if math.hypot(x, y) > 0.9:
-                    break
+            x, y = _free_spot(rng, carpet_size)
             uid = pb.createMultiBody(
                 0,
                 -1,
@@ -253,11 +260,7 @@ class Scene:
                 rgbaColor=col,
                 physicsClientId=self.client,
             )
-            for _try in range(50):
-                x = rng.uniform(-carpet_size[0] / 2 + 0.2, carpet_size[0] / 2 - 0.2)
-                y = rng.uniform(-carpet_size[1] / 2 + 0.2, carpet_size[1] / 2 - 0.2)
-                if math.hypot(x, y) > 0.9:
-                    break
+            x, y = _free_spot(rng, carpet_size)
             uid = pb.createMultiBody(
                 0,
                 -1,
