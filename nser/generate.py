@@ -314,6 +314,7 @@ def generate_run(
                 "altitude": params.altitude,
                 "carpet": list(carpet) if carpet else dict(cfg["sim"]["carpet"]),
                 "source": "twin",
+                "scene": twin.describe(),
                 **info,
             },
             spec["table_format"],

@@ -5,8 +5,8 @@
 
 - ``car.glb`` — :func:`heldout_car`: a rounded green hatchback with a white roof, an orange
   front bumper and dark wheels, front along the mesh's ``+x``. Its shape (ellipsoid body and
-  cabin) and colours are neither the pybullet racecar that ``sim=twin_random`` trains on nor the
-  project's boxy toy car that it scatters as a distractor;
+  cabin) is neither the pybullet racecar nor the prism-built cars of :mod:`nser.sim.cars` that
+  ``sim=twin_random`` trains on, nor the project's boxy toy car that it scatters as a distractor;
 - ``floor.png`` — :func:`parquet_floor`: a wooden plank floor with grain, knots and a few
   scattered dark mats, unlike the procedural carpets and the cartoon-car rugs of training.
 

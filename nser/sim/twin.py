@@ -12,7 +12,7 @@ import logging
 import math
 import pkgutil
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -43,6 +43,7 @@ log = logging.getLogger(__name__)
 
 GIMBAL_RANGE_DEG = (30.0, 90.0)
 TARGET_CACHE = "outputs/cache/meshes"  # converted target meshes (sim.target.cache_dir)
+URDF_TARGET = "urdf"  # in a sim.target.mesh list: the sim.car URDF instead of a mesh
 QUALITIES = ("low", "high")
 RENDERERS = ("tiny", "egl", "auto")
 
@@ -94,7 +95,8 @@ class SceneInputs:
     wall_images: list[np.ndarray]
     target_obj: str | None = None
     target_info: dict | None = None
-    targets: list[tuple[str, dict]] = field(default_factory=list)  # all of sim.target.mesh
+    # all of sim.target.mesh; (None, None) is the sim.car URDF
+    targets: list[tuple[str | None, dict | None]] = field(default_factory=list)
     random_floor_images: list[np.ndarray] = field(default_factory=list)
 
     def choose_target(self, index: int) -> None:
@@ -133,6 +135,9 @@ def check_scene(sim: Mapping[str, Any], camera: Mapping[str, Any]) -> SceneInput
     if meshes:  # one mesh, or a list (one per twin): paths or mappings overriding the settings
         entries = [meshes] if isinstance(meshes, str | Mapping) else list(meshes)
         for e in entries:
+            if e == URDF_TARGET:  # the sim.car URDF (the racecar) as one of the list's targets
+                inputs.targets.append((None, None))
+                continue
             t = {**target, **(e if isinstance(e, Mapping) else {"mesh": e})}
             obj, info = prepare_target_mesh(t, target.get("cache_dir") or TARGET_CACHE)
             inputs.targets.append((str(obj), info))
@@ -152,7 +157,7 @@ def _distractor_cars(
     if not glb.is_file():
         atomic_write_bytes(glb, toy_car(0.4).export(file_type="glb"))
     toy, _ = prepare_target_mesh({"mesh": str(glb), "length_m": 0.4}, cache)
-    pool = [o for o, _ in inputs.targets if o != inputs.target_obj] + [str(toy)]
+    pool = [o for o, _ in inputs.targets if o not in (None, inputs.target_obj)] + [str(toy)]
     rng = np.random.default_rng(draw.seed + 3)
     return [
         (pool[i % len(pool)], float(rng.uniform(*draw.distractor_scale)))
@@ -307,6 +312,14 @@ class Twin:
                 "sim.renderer=egl but pybullet's EGL plugin could not load (no EGL/Mesa here); use sim.renderer=tiny or auto."
             )
         return pb.ER_TINY_RENDERER
+
+    def describe(self) -> dict[str, Any]:
+        """What this twin shows (for a run's meta.json): its target and its scene draw."""
+        target = (self.target_info or {}).get("source") or str(self.cfg["car"]["urdf"])
+        out: dict[str, Any] = {"target": target}
+        if self.draw is not None:
+            out["draw"] = asdict(self.draw)
+        return out
 
     @property
     def car(self) -> dict[str, float]:
