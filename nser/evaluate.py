@@ -32,7 +32,7 @@ from nser.core.errors import ConfigError, DataError
 from nser.core.io import atomic_write_text, read_json, write_json
 from nser.core.resume import check_folder, config_key, identify_files, without_unkeyed
 from nser.flight.goal import save_goal
-from nser.flight.loop import fly
+from nser.flight.loop import FlightOptions, fly
 from nser.flight.session import Session, build_session
 from nser.report.evaluation import report
 from nser.report.metrics import error_source, log_metrics, metrics_document
@@ -60,9 +60,8 @@ def fly_one(cfg: dict, pose: str, k: int, flights_dir: str) -> dict:
     seed = run_seed(int(cfg["eval"]["seed"]), pose, k)
     name = flight_name(pose, k)
     video = Path(flights_dir) / f"{name}.mp4" if cfg["eval"]["video"] else None
-    res = fly(
-        s.backend, s.controller, s.goal, cfg["flight"], pose, seed, monitor=s.monitor, video=video
-    )
+    opts = FlightOptions(monitor=s.monitor, video=video)
+    res = fly(s.backend, s.controller, s.goal, cfg["flight"], pose, seed, opts)
     df = pd.DataFrame(res.rows)
     csv = Path(flights_dir) / f"{name}.csv"
     atomic_write_text(csv, df.to_csv(index=False, float_format="%.6g"))

@@ -14,7 +14,7 @@ from nser.app.job import cli, to_container
 from nser.core.io import atomic_write_text
 from nser.flight.goal import save_goal
 from nser.flight.latency import latency_summary
-from nser.flight.loop import fly
+from nser.flight.loop import FlightOptions, fly
 from nser.flight.session import build_session
 from nser.report.metrics import error_source, log_metrics
 
@@ -35,8 +35,9 @@ def run(cfg: DictConfig, out: Path) -> dict:
             c["flight"],
             str(c["fly"]["pose"]),
             int(c["fly"]["seed"]),
-            monitor=s.monitor,
-            video=out / "flight.mp4" if c["fly"]["video"] else None,
+            FlightOptions(
+                monitor=s.monitor, video=out / "flight.mp4" if c["fly"]["video"] else None
+            ),
         )
     finally:
         s.backend.close()

@@ -215,7 +215,7 @@ def _teacher_flight(spec: dict, twin: Twin, cfg: dict, writer: RunWriter) -> dic
     from nser.flight.backends import TwinBackend
     from nser.flight.controllers import TeacherController, build_perception
     from nser.flight.goal import capture_goal
-    from nser.flight.loop import fly
+    from nser.flight.loop import FlightOptions, fly
 
     backend = TwinBackend(cfg["sim"], cfg["camera"], cfg["drone"], twin=twin)
     perception = build_perception(cfg["perception"], twin.intr)
@@ -257,10 +257,12 @@ def _teacher_flight(spec: dict, twin: Twin, cfg: dict, writer: RunWriter) -> dic
         flight,
         spec["pose"],
         spec["seed"],
-        on_frame=record,
-        record_rgb=True,
-        disturbance=CommandDisturbance(dist, spec["seed"] + 1) if dist.active else None,
-        record_every=int(spec.get("record_every", 1)),
+        FlightOptions(
+            on_frame=record,
+            record_rgb=True,
+            disturbance=CommandDisturbance(dist, spec["seed"] + 1) if dist.active else None,
+            record_every=int(spec.get("record_every", 1)),
+        ),
     )
     st = res.start
     return {

@@ -14,7 +14,7 @@ from conftest import CONF, run_job
 from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 
-from nser.flight.loop import fly
+from nser.flight.loop import FlightOptions, fly
 from nser.flight.session import build_session
 from nser.report.metrics import WALL_CLOCK_COLUMNS
 
@@ -35,8 +35,8 @@ def without_wall_clock(text: str) -> str:
 
 
 def _fly_csv(session, cfg: dict, pose: str, seed: int) -> str:
-    res = fly(session.backend, session.controller, session.goal, cfg["flight"], pose, seed,
-              monitor=session.monitor)  # fmt: skip
+    opts = FlightOptions(monitor=session.monitor)
+    res = fly(session.backend, session.controller, session.goal, cfg["flight"], pose, seed, opts)
     assert res.status == "hard", res.status
     return pd.DataFrame(res.rows).to_csv(index=False, float_format="%.6g")
 

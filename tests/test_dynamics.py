@@ -12,7 +12,7 @@ from test_flight import _resolve, job_config
 from nser.core.errors import ConfigError
 from nser.flight.backends import TwinBackend
 from nser.flight.latency import LatencyConfig, latency_summary, suite_latency
-from nser.flight.loop import fly
+from nser.flight.loop import FlightOptions, fly
 from nser.flight.session import build_session
 from nser.sim.drone import RANDOMIZABLE, DroneParams, draw_dynamics, params_from_config
 
@@ -198,7 +198,8 @@ def _flight(*overrides: str, seed: int = 1, pose: str = "left"):
     cfg = _resolve(job_config("fly", "camera.width=320", "camera.height=180", *overrides))
     s = build_session(cfg)
     try:
-        return fly(s.backend, s.controller, s.goal, cfg["flight"], pose, seed, monitor=s.monitor)
+        opts = FlightOptions(monitor=s.monitor)
+        return fly(s.backend, s.controller, s.goal, cfg["flight"], pose, seed, opts)
     finally:
         s.backend.close()
 

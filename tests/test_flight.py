@@ -13,7 +13,7 @@ from omegaconf import OmegaConf
 
 from nser.core.errors import ConfigError, DataError
 from nser.flight.goal import load_goal
-from nser.flight.loop import fly
+from nser.flight.loop import FlightOptions, fly
 from nser.flight.session import build_session
 from nser.geometry.camera import Intrinsics
 from nser.report.metrics import arrival_px, flight_metrics
@@ -39,7 +39,8 @@ def test_short_low_resolution_flight_converges(pose):
     cfg = _resolve(job_config("fly", "camera.width=320", "camera.height=180"))
     s = build_session(cfg)
     try:
-        res = fly(s.backend, s.controller, s.goal, cfg["flight"], pose, seed=1, monitor=s.monitor)
+        opts = FlightOptions(monitor=s.monitor)
+        res = fly(s.backend, s.controller, s.goal, cfg["flight"], pose, 1, opts)
         final = s.backend.goal_distance()
     finally:
         s.backend.close()
@@ -174,7 +175,8 @@ def test_disturbed_teacher_flight_still_converges_and_logs_both_commands():
     s = build_session(cfg)
     noise = CommandDisturbance(DisturbanceConfig((6.0, 3.0, 8.0), 5), seed=3)
     try:
-        res = fly(s.backend, s.controller, s.goal, cfg["flight"], "left", 1, disturbance=noise)
+        opts = FlightOptions(disturbance=noise)
+        res = fly(s.backend, s.controller, s.goal, cfg["flight"], "left", 1, opts)
     finally:
         s.backend.close()
     df = pd.DataFrame(res.rows)
@@ -205,12 +207,14 @@ def test_record_every_renders_colour_only_for_recorded_frames():
             cfg["flight"],
             "left",
             1,
-            on_frame=lambda obs, d, row: recorded.append((row["t"], obs.rgb is not None)),
-            record_rgb=True,
-            record_every=3,
+            FlightOptions(
+                on_frame=lambda obs, d, row: recorded.append((row["t"], obs.rgb is not None)),
+                record_rgb=True,
+                record_every=3,
+            ),
         )
         with pytest.raises(ConfigError, match="record_every"):
-            fly(s.backend, s.controller, s.goal, cfg["flight"], "left", 1, record_every=0)
+            FlightOptions(record_every=0)
     finally:
         s.backend.close()
     assert res.status == "hard", res.status

@@ -31,7 +31,7 @@ from nser.flight.olympe_backend import (
     yuv_to_bgr,
 )
 from nser.flight.safety import Safety, SafetyConfig, SafetyStop, State, clamp_pcmd
-from nser.flight.types import Decision
+from nser.flight.types import STUDENT_TERMINATION, TEACHER_TERMINATION, Decision
 from nser.geometry.camera import Intrinsics
 from nser.ibvs.commands import CommandConfig, to_pcmd
 from nser.perception.base import Observation
@@ -205,7 +205,7 @@ class ScriptedLink:
 class ScriptedController:
     """Decides from the frame index: ``plan(i) -> (pcmd, valid)``; may raise at frame ``fail_at``."""
 
-    termination_rule = "teacher"
+    termination = TEACHER_TERMINATION
     needs_rgb = True
 
     def __init__(self, plan, fail_at: int | None = None, exc: BaseException | None = None):
@@ -249,7 +249,7 @@ def fly_scripted(backend, ctrl, flight=FLIGHT):
 
 # ---- the interface ---------------------------------------------------------------------------
 
-PROTOCOL = ("start", "observe", "send", "advance", "land", "state", "close")
+PROTOCOL = ("start", "observe", "send", "advance", "land", "report", "state", "close")
 
 
 def test_both_backends_satisfy_the_backend_protocol():
@@ -1133,7 +1133,7 @@ class CarLeaves(ScriptedLink):
 
 
 class StudentLike(ScriptedController):
-    termination_rule = "student"  # no perception: its decision is always "valid"
+    termination = STUDENT_TERMINATION  # no perception: its decision is always "valid"
 
 
 def test_student_off_the_twin_hovers_within_1s_of_losing_the_car_then_lands(tmp_path):

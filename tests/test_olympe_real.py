@@ -30,6 +30,7 @@ from nser.flight.olympe_link import (  # noqa: E402
     _message,
 )
 from nser.flight.safety import SafetyConfig, State  # noqa: E402
+from nser.flight.types import TEACHER_TERMINATION  # noqa: E402
 from nser.geometry.camera import Intrinsics  # noqa: E402
 
 try:  # Olympe 8.x
@@ -275,7 +276,7 @@ class Clock:
 
 
 class Steady:
-    termination_rule = "teacher"
+    termination = TEACHER_TERMINATION
     needs_rgb = True
 
     def reset(self) -> None:

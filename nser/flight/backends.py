@@ -6,8 +6,9 @@ A backend takes off and tilts the gimbal (:meth:`start`), yields processed frame
 next processed frame (:meth:`advance`) and lands (:meth:`land`, told the flight's status).
 A simulated-time backend's ``send`` also takes ``delay`` (s): the command acts that much later,
 the previous one acting meanwhile (the twin's command latency, :mod:`nser.flight.latency`).
-A backend may also have ``report(obs, decision, row, found)``, which the loop calls for every
-processed frame (the real backend's safety supervisor watches the target and records there).
+The loop calls ``report(obs, decision, row, found)`` for every processed frame (the real
+backend's safety supervisor watches the target and records there; the twin ignores it), and
+logs ``dynamics`` (the drone response drawn for the run; empty on a real drone).
 """
 
 from __future__ import annotations
@@ -29,6 +30,7 @@ from nser.sim.twin import Frame, Twin
 class Backend(Protocol):
     intr: Intrinsics
     clock: str  # "sim" or "wall"
+    dynamics: dict[str, Any]
 
     def start(self, pose: str, seed: int, gimbal_deg: float) -> None: ...
 
@@ -39,6 +41,10 @@ class Backend(Protocol):
     def advance(self, dt: float) -> None: ...
 
     def land(self, status: str | None = None) -> None: ...
+
+    def report(
+        self, obs: Observation, decision: Any, row: Mapping[str, Any], found: bool
+    ) -> None: ...
 
     def state(self) -> dict[str, float]: ...
 
@@ -138,6 +144,9 @@ class TwinBackend:
         self._cmd_left = 0.0
         self._pending.clear()
         self.landed = True
+
+    def report(self, obs: Observation, decision: Any, row: Mapping[str, Any], found: bool) -> None:
+        """Nothing to watch: the twin's flight ends by its termination rule alone."""
 
     def state(self) -> dict[str, float]:
         s = self.drone.s

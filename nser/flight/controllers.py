@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 
 from nser.core.errors import ConfigError
-from nser.flight.types import Decision
+from nser.flight.types import TEACHER_TERMINATION, Decision
 from nser.geometry.camera import Intrinsics
 from nser.ibvs.commands import CommandConfig
 from nser.ibvs.law import GainSchedule, IBVSController
@@ -42,7 +42,7 @@ def command_config(c: Mapping[str, Any]) -> CommandConfig:
 class TeacherController:
     """NSER-IBVS (or the classical 6-DOF law) over a perception."""
 
-    termination_rule = "teacher"
+    termination = TEACHER_TERMINATION
 
     def __init__(
         self,

@@ -22,15 +22,19 @@ import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from nser.core.errors import ConfigError
 from nser.flight.latency import LatencyConfig
 from nser.flight.safety import SafetyStop
-from nser.ibvs.termination import Termination, TerminationConfig
+from nser.flight.types import Controller, Decision
+from nser.ibvs.termination import TerminationConfig
 from nser.perception.base import Observation, Perception
+
+if TYPE_CHECKING:
+    from nser.flight.backends import Backend
 
 log = logging.getLogger(__name__)
 
@@ -55,59 +59,72 @@ def _kp_cols(prefix: str, kp: np.ndarray | None) -> dict[str, float]:
     return out
 
 
+@dataclass(frozen=True)
+class FlightOptions:
+    """What a flight records and how its commands are disturbed; the defaults fly a plain flight.
+
+    ``monitor``: a perception (the twin's oracle) that measures the image error of any
+    controller for the metrics. ``video``: an MP4 path for the annotated flight.
+    ``on_frame(obs, decision, row)`` is called for every processed frame (recording);
+    ``record_rgb`` makes the backend render colour even if the controller does not need it; with
+    ``record_every`` = k, ``on_frame`` sees every k-th frame only (from the first), and colour a
+    controller does not need is rendered for those frames only (the twin's colour render is most
+    of a data-collection flight's time; the flight itself is the same).
+    ``disturbance`` (data collection in the twin, :mod:`nser.flight.disturbance`) maps the
+    controller's command to the one sent; rows keep the controller's as ``cmd_*`` and add the
+    sent one as ``sent_*``; termination judges the controller's own commands.
+    """
+
+    monitor: Perception | None = None
+    video: Path | None = None
+    on_frame: Callable[[Observation, Decision, dict], None] | None = None
+    record_rgb: bool = False
+    disturbance: Callable[[np.ndarray], np.ndarray] | None = None
+    record_every: int = 1
+
+    def __post_init__(self) -> None:
+        if not (isinstance(self.record_every, int) and self.record_every >= 1):
+            raise ConfigError(f"record_every={self.record_every!r} must be an integer >= 1.")
+
+
 def fly(
-    backend,
-    controller,
+    backend: Backend,
+    controller: Controller,
     goal: np.ndarray,
     flight: Mapping[str, Any],
     pose: str,
     seed: int,
-    monitor: Perception | None = None,
-    video: Path | None = None,
-    on_frame: Callable[[Observation, Any, dict], None] | None = None,
-    record_rgb: bool = False,
-    disturbance: Callable[[np.ndarray], np.ndarray] | None = None,
-    record_every: int = 1,
+    options: FlightOptions = FlightOptions(),
 ) -> FlightResult:
     """Fly one closed-loop flight from start pose ``pose``; returns per-frame rows and status.
 
-    ``on_frame(obs, decision, row)`` is called for every processed frame (recording);
-    ``record_rgb`` makes the backend render colour even if the controller does not need it;
-    with ``record_every`` = k, ``on_frame`` sees every k-th frame only (from the first), and colour
-    a controller does not need is rendered for those frames only (the twin's colour render is
-    most of a data-collection flight's time; the flight itself is the same).
-    ``disturbance`` (data collection in the twin, :mod:`nser.flight.disturbance`) maps the
-    controller's command to the one sent; rows keep the controller's as ``cmd_*`` and add the
-    sent one as ``sent_*``; termination judges the controller's own commands.
-    Rows also log the controller's wall-clock time (``ctrl_ms``) and the delay its command got
-    in simulated time (``delay_ms``; NaN on a wall-clock backend, where the delay is real).
+    The controller's :class:`~nser.flight.types.TerminationRule` says when the flight ends;
+    ``options`` what it records (:class:`FlightOptions`).
+    Rows log the controller's wall-clock time (``ctrl_ms``) and the delay its command got in
+    simulated time (``delay_ms``; NaN on a wall-clock backend, where the delay is real).
     """
-    if not (isinstance(record_every, int) and record_every >= 1):
-        raise ConfigError(f"record_every={record_every!r} must be an integer >= 1.")
+    monitor, disturbance = options.monitor, options.disturbance
     latency = LatencyConfig.from_config(flight.get("latency"))
-    sim_clock = getattr(backend, "clock", "sim") == "sim"
+    sim_clock = backend.clock == "sim"
     if not sim_clock and latency.mode == "fixed":
         raise ConfigError(
             "flight.latency.mode=fixed delays commands in the twin's simulated time; a real "
             "drone has its own latency: use flight.latency.mode=none or measured with this backend."
         )
     run_ms = latency.run_ms(seed)
-    term = Termination(
-        TerminationConfig(**dict(flight["termination"])),
-        controller.termination_rule,
-        backend.intr.width,
-    )
+    rule = controller.termination
+    term = rule.start(TerminationConfig(**dict(flight["termination"])), backend.intr.width)
     backend.start(pose, seed, float(flight["gimbal_deg"]))
     controller.reset()
     if monitor is not None:
         monitor.reset()
     period, duration = float(flight["frame_period_s"]), float(flight["command_duration_s"])
-    need_rgb = bool(controller.needs_rgb or video is not None)
+    need_rgb = bool(controller.needs_rgb or options.video is not None)
     writer = None
-    if video is not None:
+    if options.video is not None:
         from nser.report.video import VideoWriter
 
-        writer = VideoWriter(video, backend.intr, fps=1.0 / period)
+        writer = VideoWriter(options.video, backend.intr, fps=1.0 / period)
     rows: list[dict[str, Any]] = []
     status, err = None, None
     # last resort against a flight that never ends (its values are checked at job start):
@@ -115,18 +132,17 @@ def fly(
     from time import monotonic
 
     wall_limit = float(flight.get("wall_timeout_s", WALL_TIMEOUT_S))
-    wall_end = monotonic() + wall_limit if getattr(backend, "clock", "sim") == "sim" else None
-    report = getattr(backend, "report", None)  # a real backend's safety watch and recorder
+    wall_end = monotonic() + wall_limit if sim_clock else None
     s0 = backend.state()
     dynamics = {
-        **getattr(backend, "dynamics", {}),
+        **backend.dynamics,
         "latency_mode": latency.mode,
         "latency_ms": run_ms,
     }
     try:
         while status is None:
-            recorded = len(rows) % record_every == 0
-            obs = backend.observe(rgb=need_rgb or (record_rgb and recorded))
+            recorded = len(rows) % options.record_every == 0
+            obs = backend.observe(rgb=need_rgb or (options.record_rgb and recorded))
             t0 = time.perf_counter()
             d = controller(obs)
             ctrl_s = time.perf_counter() - t0
@@ -139,19 +155,9 @@ def fly(
             mon = monitor(obs) if monitor is not None else None
             kp_m = mon.keypoints if mon is not None else d.keypoints
             err_m = None if kp_m is None else float(np.linalg.norm((goal - kp_m).reshape(-1)))
-            # "target lost" is the controller's own view (its perception); a student has none, so
-            # the twin's monitor tells whether the car is still in the frame
-            found = (
-                d.valid
-                if controller.termination_rule == "teacher" or monitor is None
-                else kp_m is not None
-            )
-            status = term.update(
-                obs.t,
-                d.error_norm if controller.termination_rule == "teacher" else err_m,
-                d.pcmd,
-                found=found,
-            )
+            # the rule judges its own view of the error and the target, or the monitor's
+            error_j, found = rule.judged(d, err_m, None if monitor is None else kp_m is not None)
+            status = term.update(obs.t, error_j, d.pcmd, found=found)
             st = backend.state()
             row = {
                 "t": obs.t,
@@ -186,10 +192,9 @@ def fly(
             rows.append(row)
             if writer is not None:
                 writer.write(obs.rgb, kp_m, goal, row)
-            if on_frame is not None and recorded:
-                on_frame(obs, d, row)
-            if report is not None:
-                report(obs, d, row, bool(found))
+            if options.on_frame is not None and recorded:
+                options.on_frame(obs, d, row)
+            backend.report(obs, d, row, bool(found))
             if status is None and wall_end is not None and monotonic() > wall_end:
                 status = "error"
                 err = f"the flight ran past its wall-clock ceiling flight.wall_timeout_s={wall_limit:g}"

@@ -353,6 +353,7 @@ class OlympeBackend:
         self._failed_in_a_row = 0
         self.limits: dict[str, dict[str, float]] = {}
         self.last_recording: Path | None = None
+        self.dynamics: dict[str, Any] = {}  # the Backend protocol's: a real drone draws none
         # the lost-target watch of a controller without its own perception (the student): the
         # target's visibility is checked every ``visibility_every_s`` on the streamed frame
         self.visibility = visibility

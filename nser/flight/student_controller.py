@@ -21,7 +21,7 @@ import numpy as np
 
 from nser.core.errors import ConfigError, DataError
 from nser.data.normalization import round_pcmd
-from nser.flight.types import Decision
+from nser.flight.types import STUDENT_TERMINATION, Decision
 from nser.geometry.camera import Intrinsics
 from nser.perception.base import Observation
 
@@ -30,7 +30,7 @@ DEFAULT_QUANTIZE = "error_feedback"  # measured better near the goal (README, st
 
 
 class StudentController:
-    termination_rule = "student"
+    termination = STUDENT_TERMINATION
     needs_rgb = True
 
     def __init__(self, module: Any, quantize: str = DEFAULT_QUANTIZE) -> None:

@@ -1,8 +1,8 @@
 """What every controller gives the flight loop, and what the loop asks of a controller.
 
-One home for :class:`Decision` (a controller's output for one frame) and the
-:class:`Controller` protocol, so the teacher, the student and the loop depend on this module
-and not on each other.
+One home for :class:`Decision` (a controller's output for one frame), the
+:class:`TerminationRule` a controller flies under and the :class:`Controller` protocol, so the
+teacher, the student and the loop depend on this module and not on each other.
 """
 
 from __future__ import annotations
@@ -11,6 +11,8 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
+
+from nser.ibvs.termination import Termination, TerminationConfig
 
 if TYPE_CHECKING:
     from nser.ibvs.law import ControlStep
@@ -49,15 +51,47 @@ class Decision:
         )
 
 
+@dataclass(frozen=True)
+class TerminationRule:
+    """How a controller's flights end: one of the paper's rules, judged on whose view.
+
+    ``name`` is the rule of :class:`~nser.ibvs.termination.Termination` (``teacher``: the soft
+    and hard image-error conditions; ``student``: small commands held). With ``own_view`` the
+    rule judges the controller's own image error and its own sight of the target (the teacher
+    perceives); without, the monitor's: the student has no perception, so in the twin the oracle
+    monitor tells the error and whether the car is still in the frame.
+    """
+
+    name: str
+    own_view: bool
+
+    def start(self, cfg: TerminationConfig, width: int) -> Termination:
+        """A fresh termination state for one flight (pixel thresholds scaled to ``width``)."""
+        return Termination(cfg, self.name, width)
+
+    def judged(
+        self, d: Decision, error_px: float | None, seen: bool | None
+    ) -> tuple[float | None, bool]:
+        """The (error norm, target found) the rule judges this frame by; ``error_px`` is the
+        measured error (the monitor's, else the controller's keypoints'), ``seen`` whether the
+        monitor sees the target (None without a monitor: the decision's validity stands in)."""
+        if self.own_view:
+            return d.error_norm, d.valid
+        return error_px, d.valid if seen is None else seen
+
+
+TEACHER_TERMINATION = TerminationRule("teacher", own_view=True)
+STUDENT_TERMINATION = TerminationRule("student", own_view=False)
+
+
 class Controller(Protocol):
     """A frame → PCMD policy the flight loop can fly.
 
-    ``termination_rule`` names the paper's rule that ends its flights (``teacher``: the soft and
-    hard image-error conditions; ``student``: small commands held); ``needs_rgb`` says whether
-    the backend must render colour for it.
+    ``termination`` is the rule that ends its flights (:class:`TerminationRule`); ``needs_rgb``
+    says whether the backend must render colour for it.
     """
 
-    termination_rule: str
+    termination: TerminationRule
     needs_rgb: bool
 
     def reset(self) -> None: ...
