@@ -13,7 +13,6 @@ logs ``dynamics`` (the drone response drawn for the run; empty on a real drone).
 
 from __future__ import annotations
 
-import math
 from collections import deque
 from collections.abc import Mapping
 from typing import Any, Protocol
@@ -22,9 +21,8 @@ import numpy as np
 
 from nser.geometry.camera import Intrinsics
 from nser.perception.base import Observation
-from nser.sim.drone import DroneState, KinematicDrone, draw_dynamics, params_from_config
-from nser.sim.poses import Pose2D, jitter, start_pose
-from nser.sim.twin import Frame, Twin
+from nser.sim.twin import Twin
+from nser.sim.twin_drone import TwinDrone
 
 
 class Backend(Protocol):
@@ -54,12 +52,13 @@ class Backend(Protocol):
 EPS = 1e-9  # s: shorter spans of simulated time are not integrated
 
 
-class TwinBackend:
+class TwinBackend(TwinDrone):
     """The drone in the digital twin: a kinematic Anafi under PCMD commands, on simulated time.
 
-    Each run draws its drone from ``drone.randomize`` (:func:`nser.sim.drone.draw_dynamics`;
-    what was drawn is in :attr:`dynamics`). A command sent with a delay waits in a queue, in
-    order, while the command before it acts (or the drone hovers once that one expired).
+    Its pose, drawn response and goal distance are the twin's (:class:`~nser.sim.twin_drone.
+    TwinDrone`): each run draws its drone from ``drone.randomize`` (what was drawn is in
+    :attr:`dynamics`). A command sent with a delay waits in a queue, in order, while the command
+    before it acts (or the drone hovers once that one expired).
     """
 
     clock = "sim"
@@ -71,45 +70,26 @@ class TwinBackend:
         drone: Mapping[str, Any],
         twin: Twin | None = None,
     ) -> None:
-        self.sim_cfg = sim
-        self.twin = twin or Twin(sim, camera)
-        self.intr = self.twin.intr
-        self.params = params_from_config(drone)
-        self.drone: KinematicDrone | None = None
-        self.dynamics: dict[str, Any] = {}
+        super().__init__(sim, camera, drone, twin)
         self._cmd = np.zeros(3, dtype=np.int64)
         self._cmd_left = 0.0
         # commands on their way: [time left before it acts (s), pcmd, duration (s)], in order
         self._pending: deque[list] = deque()
-        self.start_pose: Pose2D | None = None
-        self.frame: Frame | None = None
         self.landed = False
 
     def start(self, pose: str, seed: int, gimbal_deg: float) -> None:
         """Hover at the (jittered) start pose with the gimbal tilted; tracking starts now."""
-        if pose == "goal":
-            p = Pose2D.from_cfg(self.sim_cfg["goal"])
-        else:
-            j = self.sim_cfg.get("jitter", {})
-            p = jitter(
-                start_pose(pose, self.sim_cfg["poses"]),
-                np.random.default_rng(seed),
-                float(j.get("pos_std", 0.0)),
-                float(j.get("yaw_std_deg", 0.0)),
-            )
-        self.start_pose = p
+        p = self.pose_of(pose, np.random.default_rng(seed))
         self.twin.set_gimbal(gimbal_deg)
-        params, self.dynamics = draw_dynamics(self.params, seed)
-        self.drone = KinematicDrone(params, DroneState(p.x, p.y, params.altitude, p.yaw), seed=seed)
+        self.place(p, seed)
         self._cmd[:] = 0
         self._cmd_left = 0.0
         self._pending.clear()
         self.landed = False
 
     def observe(self, rgb: bool) -> Observation:
-        s = self.drone.s
-        self.frame = self.twin.render(s.x, s.y, s.z, s.yaw, rgb=rgb)
-        return Observation(t=s.t, rgb=self.frame.rgb, part=self.frame.part, pose=self.state())
+        frame = self.render(rgb)
+        return Observation(t=self.drone.s.t, rgb=frame.rgb, part=frame.part, pose=self.state())
 
     def send(self, pcmd: np.ndarray, duration: float, delay: float = 0.0) -> None:
         """Hold ``pcmd`` for ``duration`` s from ``delay`` s of simulated time on (never before
@@ -151,14 +131,3 @@ class TwinBackend:
     def state(self) -> dict[str, float]:
         s = self.drone.s
         return {"x": s.x, "y": s.y, "z": s.z, "yaw": s.yaw, "distance": self.drone.distance}
-
-    def goal_distance(self) -> tuple[float, float]:
-        """Ground-truth distance (m) and yaw error (deg) to the goal pose."""
-        g = Pose2D.from_cfg(self.sim_cfg["goal"])
-        s = self.drone.s
-        return math.hypot(s.x - g.x, s.y - g.y), math.degrees(
-            math.atan2(math.sin(s.yaw - g.yaw), math.cos(s.yaw - g.yaw))
-        )
-
-    def close(self) -> None:
-        self.twin.close()

@@ -5,7 +5,9 @@
 returns the next observation. Observations are a dict: ``rgb`` (when rendered), ``part`` (the
 ground-truth part map, 0/1/2) and ``pose`` (x, y, z, yaw). The reward is the negative distance
 to the goal pose (ground truth of the twin); episodes end by truncation at ``max_steps`` (the
-paper's termination rules live in the flight runner, which works with any backend).
+paper's termination rules live in the flight runner, which works with any backend). The drone,
+its start poses, drawn response and goal distance are :class:`~nser.sim.twin_drone.TwinDrone`'s,
+the same as the flight loop's twin backend.
 
 Registered with gymnasium as ``nser/Twin-v0`` when this module is imported:
 ``import nser.sim.env; gymnasium.make("nser/Twin-v0", render_size=(160, 90))`` (or, without the
@@ -16,7 +18,6 @@ are the package's default configs (``conf/sim/twin.yaml``, ``camera/anafi.yaml``
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping
 from typing import Any
 
@@ -24,9 +25,10 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from nser.sim.drone import DroneParams, DroneState, KinematicDrone, draw_dynamics
-from nser.sim.poses import POSE_NAMES, Pose2D, jitter, start_pose
+from nser.sim.drone import DroneParams, KinematicDrone
+from nser.sim.poses import POSE_NAMES, Pose2D
 from nser.sim.twin import Frame, Twin
+from nser.sim.twin_drone import TwinDrone
 
 CONTROL_DT = 0.15  # s: each command lasts 0.15 s in the paper's loop
 ENV_ID = "nser/Twin-v0"
@@ -70,13 +72,11 @@ class TwinEnv(gym.Env):
         drone = drone if drone is not None else default_config("drone", "anafi")
         if render_size is not None:
             camera["width"], camera["height"] = (int(v) for v in render_size)
-        self.sim_cfg = sim
-        self.twin = Twin(sim, camera)
-        self.params = DroneParams(**dict(drone))
+        self.body: TwinDrone | None = TwinDrone(sim, camera, drone)
         self.render_rgb = render_rgb
         self.control_dt = float(control_dt)
         self.max_steps = int(max_steps)
-        h, w = self.twin.intr.height, self.twin.intr.width
+        h, w = self.body.intr.height, self.body.intr.width
         obs = {
             "part": spaces.Box(0, 2, (h, w), np.uint8),
             "pose": spaces.Box(-np.inf, np.inf, (4,), np.float64),
@@ -85,55 +85,69 @@ class TwinEnv(gym.Env):
             obs["rgb"] = spaces.Box(0, 255, (h, w, 3), np.uint8)
         self.observation_space = spaces.Dict(obs)
         self.action_space = spaces.Box(-100, 100, (3,), np.int64)
-        self.goal = Pose2D.from_cfg(sim["goal"])
-        self.drone: KinematicDrone | None = None
-        self.dynamics: dict[str, Any] = {}  # the episode's drawn drone (drone.randomize)
-        self.frame: Frame | None = None
         self._steps = 0
+
+    # the episode's drone and what it sees: the TwinDrone's (None once closed)
+    @property
+    def twin(self) -> Twin | None:
+        return None if self.body is None else self.body.twin
 
     @property
     def intrinsics(self):
-        return self.twin.intr
+        return self.body.intr
+
+    @property
+    def sim_cfg(self) -> Mapping[str, Any]:
+        return self.body.sim_cfg
+
+    @property
+    def params(self) -> DroneParams:
+        return self.body.params
+
+    @property
+    def goal(self) -> Pose2D:
+        return self.body.goal
+
+    @property
+    def drone(self) -> KinematicDrone | None:
+        return None if self.body is None else self.body.drone
+
+    @property
+    def dynamics(self) -> dict[str, Any]:
+        """The episode's drawn drone (``drone.randomize``)."""
+        return self.body.dynamics
+
+    @property
+    def frame(self) -> Frame | None:
+        return None if self.body is None else self.body.frame
 
     def _observe(self) -> dict[str, np.ndarray]:
         s = self.drone.s
-        self.frame = self.twin.render(s.x, s.y, s.z, s.yaw, rgb=self.render_rgb)
-        obs = {"part": self.frame.part, "pose": np.array([s.x, s.y, s.z, s.yaw])}
+        frame = self.body.render(self.render_rgb)
+        obs = {"part": frame.part, "pose": np.array([s.x, s.y, s.z, s.yaw])}
         if self.render_rgb:
-            obs["rgb"] = self.frame.rgb
+            obs["rgb"] = frame.rgb
         return obs
 
     def _info(self) -> dict[str, Any]:
         s = self.drone.s
+        goal_m, yaw_deg = self.body.goal_distance()
         return {
             "t": s.t,
             "distance_m": self.drone.distance,
-            "goal_distance_m": math.hypot(s.x - self.goal.x, s.y - self.goal.y),
-            "goal_yaw_error_deg": math.degrees(
-                math.atan2(math.sin(s.yaw - self.goal.yaw), math.cos(s.yaw - self.goal.yaw))
-            ),
+            "goal_distance_m": goal_m,
+            "goal_yaw_error_deg": yaw_deg,
         }
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
         options = options or {}
         name = options.get("pose", POSE_NAMES[0])
-        if name == "goal":
-            pose = self.goal
-        else:
-            pose = start_pose(name, self.sim_cfg["poses"])
-        if options.get("jitter", True) and name != "goal":
-            j = self.sim_cfg.get("jitter", {})
-            pose = jitter(
-                pose, self.np_random, float(j.get("pos_std", 0.0)), float(j.get("yaw_std_deg", 0.0))
-            )
+        pose = self.body.pose_of(name, self.np_random, jittered=options.get("jitter", True))
         if "gimbal_deg" in options:
             self.twin.set_gimbal(float(options["gimbal_deg"]))
-        run_seed = int(self.np_random.integers(0, 2**31 - 1))
-        params, self.dynamics = draw_dynamics(self.params, run_seed)  # drone.randomize, per episode
-        self.drone = KinematicDrone(
-            params, DroneState(pose.x, pose.y, params.altitude, pose.yaw), seed=run_seed
-        )
+        # the episode's drone (drone.randomize) and its noise, from the episode's seed
+        self.body.place(pose, int(self.np_random.integers(0, 2**31 - 1)))
         self._steps = 0
         return self._observe(), self._info()
 
@@ -150,9 +164,9 @@ class TwinEnv(gym.Env):
         return None if self.frame is None else self.frame.rgb
 
     def close(self) -> None:
-        if self.twin is not None:  # twice is fine (gymnasium's checker closes again)
-            self.twin.close()
-            self.twin = None
+        if self.body is not None:  # twice is fine (gymnasium's checker closes again)
+            self.body.close()
+            self.body = None
 
 
 def register_env() -> None:
