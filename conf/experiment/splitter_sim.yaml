@@ -3,7 +3,7 @@
 task: splitter
 experiment_name: splitter_sim
 data:
-  root: data/twin/default     # a dataset root from nser.generate (train/val runs by meta split)
+  root: data/twin/${oc.select:generate.name,default}   # nser.generate's at this preset (train/val runs by meta split)
   extra_train: []             # more run folders / roots, e.g. annotated real runs
   batch_size: 8
   num_workers: 2

@@ -3,7 +3,7 @@
 task: yolo
 experiment_name: yolo_sim
 data:
-  root: data/twin/default
+  root: data/twin/${oc.select:generate.name,default}   # nser.generate's at this preset
   extra_runs: []         # more run folders to train on (e.g. teacher flights: the views met in flight)
   extra_stride: 16       # every n-th frame of their train runs
 yolo:

@@ -4,7 +4,7 @@
 # can only stay required where no config before it gives it a value.
 task: student
 data:
-  labels: [data/labels/default/labels.csv]   # label tables from python -m nser.label
+  labels: ['data/labels/${oc.select:label.name,default}/labels.csv']   # nser.label's at this preset
   val_labels: null         # null: split the runs of `labels` (val_fraction); or separate tables
   bounds: computed         # computed (min/max of the labels, as the paper derived Table 1) | sim | real
   frame_stride: 1          # keep every n-th frame of each run

@@ -1,6 +1,5 @@
 # @package _global_
 data:
-  root: data/twin/paper
   batch_size: 16
   num_workers: 8
 model:

@@ -1,6 +1,4 @@
 # @package _global_
-data:
-  root: data/twin/quick
 trainer:
   max_epochs: 8
 model:

@@ -1,11 +1,6 @@
 # @package _global_
-data:
-  labels: [data/labels/quick/labels.csv]
-  copies: 1
-  frame_stride: 2        # of the quick teacher flights' recorded frames (every 3rd): every 6th frame
-  batch_size: 16
-model:
-  arch: student_fast
+defaults:
+  - /experiment_base/student_preset/quick
+  - _self_
 trainer:
-  precision: 32-true     # student_fast trains fastest in fp32 channels-last (bf16 gains nothing)
   max_epochs: 6

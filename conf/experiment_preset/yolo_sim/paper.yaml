@@ -1,6 +1,4 @@
 # @package _global_
-data:
-  root: data/twin/paper
 yolo:
   imgsz: 640
   epochs: 100

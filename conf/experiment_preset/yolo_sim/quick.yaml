@@ -1,6 +1,4 @@
 # @package _global_
-data:
-  root: data/twin/quick
 yolo:
   imgsz: 640             # frames at native scale: masks fine enough for a 2,000-pixel car
   train_tile: 320        # trained on 320×320 native-resolution tiles: the cost of imgsz=320
