@@ -83,14 +83,14 @@ def build_session(cfg: Mapping[str, Any]) -> Session:
         # capture from the twin's goal pose with the same perception (oracle for the student);
         # a real drone (wall clock) is never flown there: its goal view comes from the twin too
         cap = perception or build_perception({"name": "oracle"}, intr)
-        if getattr(backend, "clock", "sim") == "sim":
+        if backend.clock == "sim":
             goal, source = capture_goal(backend, cap, gimbal), "captured"
         else:
             goal, source = _twin_goal(cfg, cap, gimbal), "captured in the twin"
     altitude = float(cfg["drone"]["altitude"])
     controller = build_controller(cfg["controller"], perception, intr, goal, altitude, gimbal)
     monitor = None
-    if getattr(backend, "clock", "") == "sim":
+    if backend.clock == "sim":
         from nser.perception.oracle import OraclePerception
 
         monitor = OraclePerception(intr.width)
