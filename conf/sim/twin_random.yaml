@@ -7,7 +7,7 @@ defaults:
   - _self_
 name: twin_random
 target:
-  # one target per twin (drawn): the racecar and the 16 procedural training cars of
+  # one target per twin (drawn): the racecar and the 48 procedural training cars of
   # `python -m nser.sim.cars` (data/training_cars/cars.yaml); the others become distractors
   mesh:
     - urdf
@@ -27,6 +27,38 @@ target:
     - {mesh: data/training_cars/car_13.glb, length_m: 0.3514}  # van
     - {mesh: data/training_cars/car_14.glb, length_m: 0.3208}  # sedan
     - {mesh: data/training_cars/car_15.glb, length_m: 0.2418}  # hatchback
+    - {mesh: data/training_cars/car_16.glb, length_m: 0.3172}  # estate
+    - {mesh: data/training_cars/car_17.glb, length_m: 0.3631}  # suv
+    - {mesh: data/training_cars/car_18.glb, length_m: 0.3604}  # pickup
+    - {mesh: data/training_cars/car_19.glb, length_m: 0.3084}  # sports
+    - {mesh: data/training_cars/car_20.glb, length_m: 0.4131}  # van
+    - {mesh: data/training_cars/car_21.glb, length_m: 0.3898}  # sedan
+    - {mesh: data/training_cars/car_22.glb, length_m: 0.3108}  # hatchback
+    - {mesh: data/training_cars/car_23.glb, length_m: 0.3899}  # estate
+    - {mesh: data/training_cars/car_24.glb, length_m: 0.351}  # suv
+    - {mesh: data/training_cars/car_25.glb, length_m: 0.3922}  # pickup
+    - {mesh: data/training_cars/car_26.glb, length_m: 0.3544}  # sports
+    - {mesh: data/training_cars/car_27.glb, length_m: 0.3429}  # van
+    - {mesh: data/training_cars/car_28.glb, length_m: 0.3578}  # sedan
+    - {mesh: data/training_cars/car_29.glb, length_m: 0.3219}  # hatchback
+    - {mesh: data/training_cars/car_30.glb, length_m: 0.3833}  # estate
+    - {mesh: data/training_cars/car_31.glb, length_m: 0.3015}  # suv
+    - {mesh: data/training_cars/car_32.glb, length_m: 0.4198}  # pickup
+    - {mesh: data/training_cars/car_33.glb, length_m: 0.3369}  # sports
+    - {mesh: data/training_cars/car_34.glb, length_m: 0.3568}  # van
+    - {mesh: data/training_cars/car_35.glb, length_m: 0.2881}  # sedan
+    - {mesh: data/training_cars/car_36.glb, length_m: 0.2908}  # hatchback
+    - {mesh: data/training_cars/car_37.glb, length_m: 0.3576}  # estate
+    - {mesh: data/training_cars/car_38.glb, length_m: 0.2981}  # suv
+    - {mesh: data/training_cars/car_39.glb, length_m: 0.3459}  # pickup
+    - {mesh: data/training_cars/car_40.glb, length_m: 0.3173}  # sports
+    - {mesh: data/training_cars/car_41.glb, length_m: 0.3446}  # van
+    - {mesh: data/training_cars/car_42.glb, length_m: 0.312}  # sedan
+    - {mesh: data/training_cars/car_43.glb, length_m: 0.2464}  # hatchback
+    - {mesh: data/training_cars/car_44.glb, length_m: 0.3136}  # estate
+    - {mesh: data/training_cars/car_45.glb, length_m: 0.3566}  # suv
+    - {mesh: data/training_cars/car_46.glb, length_m: 0.3459}  # pickup
+    - {mesh: data/training_cars/car_47.glb, length_m: 0.2873}  # sports
 randomize:
   floor: [procedural, cars, images]   # floor sources: the carpet styles, a busy rug of cartoon cars, floor_images
   floor_images: []                    # photos to draw from (images is skipped while empty)

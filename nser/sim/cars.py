@@ -8,7 +8,7 @@ generator draws those within the ranges of real cars (sedan, hatchback, estate, 
 sports car, van; see :data:`KINDS`), built from side-profile prisms (the body and the cabin),
 wheels, lights and trim, with random paint, roof and trim colours.
 
-``python -m nser.sim.cars [DIR] [--n N]`` (default ``data/training_cars``, 16 cars) writes
+``python -m nser.sim.cars [DIR] [--n N]`` (default ``data/training_cars``, 48 cars) writes
 ``car_NN.glb`` (front along the mesh's ``+x``, up ``+z``, metres) and ``cars.yaml``, the
 ``sim.target.mesh`` list that ``conf/sim/twin_random.yaml`` uses; the same bytes each time.
 The cross-scene held-out car (:mod:`nser.sim.heldout`, built from ellipsoids) is not of this
@@ -27,7 +27,7 @@ import numpy as np
 from nser.core.io import atomic_write_bytes, atomic_write_text
 
 DEFAULT_DIR = "data/training_cars"
-DEFAULT_N = 16
+DEFAULT_N = 48
 # kind: (length m, width/length, beltline/length, cabin rise/length, cabin start, cabin end) —
 # cabin start/end are x/length from the centre (front +), the windscreen base and the rear base
 KINDS: dict[str, tuple[tuple[float, float], ...]] = {
