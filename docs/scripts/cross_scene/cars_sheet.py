@@ -19,7 +19,8 @@ out = sys.argv[2] if len(sys.argv) > 2 else "docs/img/training_cars.jpg"
 sim = OmegaConf.to_container(OmegaConf.load("conf/sim/twin.yaml"), resolve=True)
 cam = OmegaConf.to_container(OmegaConf.load("conf/camera/anafi.yaml"), resolve=True)
 held = OmegaConf.to_container(OmegaConf.load("conf/sim/heldout.yaml"), resolve=True)["target"]
-entries = yaml.safe_load(open(src)) + [{"mesh": held["mesh"], "length_m": held["length_m"]}]
+n = int(sys.argv[3]) if len(sys.argv) > 3 else 17
+entries = yaml.safe_load(open(src))[:n] + [{"mesh": held["mesh"], "length_m": held["length_m"]}]
 tiles = []
 for e in entries:
     s = dict(sim, target={**sim["target"], **e})

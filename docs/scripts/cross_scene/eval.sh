@@ -1,18 +1,17 @@
 #!/bin/bash
-# usage: outputs/cross_scene/eval.sh YOLO_WEIGHTS SPLITTER_CKPT TAG
-# perceval of one YOLO + splitter on the in-domain val, the held-out scene (the val runs' specs;
-# flight-envelope paths) and the Blender held-out frames, the four in parallel;
-# outputs under outputs/cross_scene/perceval_TAG_<set>
+# usage: docs/scripts/cross_scene/eval.sh YOLO_WEIGHTS SPLITTER_CKPT OUT_DIR NAME=SOURCE ...
+# nser.perceval of one YOLO + splitter on each SOURCE (a run folder or a dataset root with runs/),
+# two at a time; outputs under OUT_DIR/perceval_<NAME> (summary.json, worst_frames.png);
+# PERCEVAL_ARGS="perception.conf=0.25" adds overrides
 set -u
-W=$1; S=$2; T=$3
-cd /work/main
-for pair in indomain:outputs/cross_scene/indomain_val heldout_val:outputs/cross_scene/heldout_val \
-            heldout_envelope:data/twin/heldout blender:outputs/second_renderer/heldout60/runs/heldout_blender; do
-  name=${pair%%:*}; src=${pair#*:}
+W=$1; S=$2; O=$3; shift 3
+for pair in "$@"; do
+  name=${pair%%=*}; src=${pair#*=}
   [ -d "$src" ] || { echo "skip $name: no $src"; continue; }
-  ( python -m nser.perceval perceval.source=$src perception.yolo_weights=$W \
-    perception.splitter_checkpoint=$S perception.imgsz=640 perceval.progress=false \
-    hydra.run.dir=outputs/cross_scene/perceval_${T}_$name > outputs/cross_scene/perceval_${T}_$name.log 2>&1
-    echo "$name rc=$?"; grep "perception on" outputs/cross_scene/perceval_${T}_$name.log ) &
+  ( python -m nser.perceval perceval.source="$src" perception.yolo_weights="$W" \
+    perception.splitter_checkpoint="$S" perception.imgsz=640 perceval.progress=false ${PERCEVAL_ARGS:-} \
+    hydra.run.dir="$O/perceval_$name" > "$O/perceval_$name.log" 2>&1
+    echo "$name rc=$?"; grep "perception on" "$O/perceval_$name.log" ) &
+  while [ "$(jobs -rp | wc -l)" -ge 2 ]; do sleep 1; done
 done
 wait

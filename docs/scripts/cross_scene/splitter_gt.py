@@ -1,6 +1,8 @@
 """The splitter's per-part IoU given the true car mask (as nser.train reports it), per set.
 
-python outputs/cross_scene/splitter_gt.py CKPT OUT.json"""
+python docs/scripts/cross_scene/splitter_gt.py CKPT OUT.json NAME=RUN[,RUN...] ...
+e.g. indomain=data/twin/quick_random17/runs/val_0000,data/twin/quick_random17/runs/val_0001
+     heldout_val=data/twin/heldout_val/runs/val_0000,data/twin/heldout_val/runs/val_0001"""
 
 import json
 import sys
@@ -14,11 +16,7 @@ from nser.perception.yolo import mask_iou
 from nser.training.tasks import held_out_frames
 
 sp = SplitterPredictor(sys.argv[1])
-sets = {
-    "indomain": ["data/twin/quick_random/runs/val_0000", "data/twin/quick_random/runs/val_0001"],
-    "heldout_val": ["data/twin/heldout_val/runs/val_0000", "data/twin/heldout_val/runs/val_0001"],
-    "blender": ["outputs/second_renderer/heldout60/runs/heldout_blender"],
-}
+sets = {a.split("=", 1)[0]: a.split("=", 1)[1].split(",") for a in sys.argv[3:]}
 out = {}
 for name, runs in sets.items():
     f, b = [], []
