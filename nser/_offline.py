@@ -16,12 +16,19 @@ _DONE = False
 WANDB_MODE_SET_HERE = False  # True when ensure_offline() chose WANDB_MODE (not the user)
 
 
+def cache_root() -> Path:
+    """The project's writable cache (``$NSER_CACHE_DIR``, else ``$XDG_CACHE_HOME/nser``)."""
+    return Path(
+        os.environ.get("NSER_CACHE_DIR")
+        or os.path.join(
+            os.environ.get("XDG_CACHE_HOME", os.path.join(Path.home(), ".cache")), "nser"
+        )
+    )
+
+
 def config_dir() -> Path:
     """Project-local ultralytics settings folder (writable, per user)."""
-    root = os.environ.get("NSER_CACHE_DIR") or os.path.join(
-        os.environ.get("XDG_CACHE_HOME", os.path.join(Path.home(), ".cache")), "nser"
-    )
-    return Path(root) / "ultralytics"
+    return cache_root() / "ultralytics"
 
 
 FONTS = ("Arial.ttf", "Arial.Unicode.ttf")  # the fonts ultralytics would download

@@ -7,4 +7,13 @@ imgsz: 320                  # YOLO inference size (as trained)
 conf: 0.75                  # confidence gate
 mask_refine: {radius: 3, eps: 1.0e-3}   # YOLO mask boundary: guided filter (radius 0: ultralytics' mask)
 device: cpu
+runtime: torch              # torch | onnx (onnxruntime) | openvino: YOLO and the splitter; the CPU
+                            #   runtimes export each network once to the cache (pip install -e ".[openvino]")
+precision: fp32             # fp32 | bf16 (torch autocast / OpenVINO's hint: native-bf16 CPUs only)
+window:                     # YOLO on a tracking window round the last detection (nser.perception.window)
+  enabled: false
+  imgsz: null               # the window's YOLO input (null: imgsz / 2); its side in frame pixels keeps
+                            #   the full frame's scale: imgsz_window × max(H, W) / imgsz
+  margin: 0.25              # room round the last box, a fraction of its long side, each side
+  edge_px: 2                # a mask this close to an inner window side → full-frame search
 min_car_pixels: 60

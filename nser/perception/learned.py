@@ -45,23 +45,20 @@ class LearnedPerception:
     @classmethod
     def from_config(cls, cfg: Mapping[str, Any], intr: Intrinsics) -> LearnedPerception:
         from nser.perception.splitter import SplitterPredictor
-        from nser.perception.yolo import YoloSegmenter
 
         yolo = _checkpoint(cfg.get("yolo_weights"), "yolo_weights", "yolo_sim")
         split = _checkpoint(cfg.get("splitter_checkpoint"), "splitter_checkpoint", "splitter_sim")
         device = str(cfg.get("device", "cpu"))
-        seg = YoloSegmenter(
-            yolo,
-            imgsz=int(cfg.get("imgsz", 320)),
-            conf=float(cfg.get("conf", 0.75)),
-            device=device,
-            **refine_kwargs(cfg.get("mask_refine")),
-        )
+        runtime, precision = str(cfg.get("runtime", "torch")), str(cfg.get("precision", "fp32"))
+        seg = build_segmenter(yolo, cfg, intr)
         sp = SplitterPredictor(split, device=device, mode=cfg.get("splitter_mode"))
+        sp.set_runtime(runtime, precision, (intr.height, intr.width))
         return cls(seg, sp, intr.width, float(cfg.get("min_car_pixels", MIN_CAR_PIXELS)))
 
     def reset(self) -> None:
         self._prev = None
+        if hasattr(self.segmenter, "reset"):
+            self.segmenter.reset()
 
     def __call__(self, obs: Observation) -> PerceptionResult:
         if obs.rgb is None:
@@ -75,3 +72,32 @@ class LearnedPerception:
             return PerceptionResult(None, part, confidence=seg.confidence)
         self._prev = kp.points
         return PerceptionResult(kp.points, part, str(kp.rule.value), seg.confidence)
+
+
+def build_segmenter(weights: str | None, cfg: Mapping[str, Any], intr: Intrinsics):
+    """The YOLO segmenter of a ``perception`` config: full frame at ``imgsz`` under
+    ``runtime`` / ``precision``, and with ``window.enabled`` the tracking window around it
+    (:mod:`nser.perception.window`), the same weights at ``window.imgsz``."""
+    from nser.perception.yolo import YoloSegmenter, letterbox_hw
+
+    frame_hw = (int(intr.height), int(intr.width))
+    imgsz = int(cfg.get("imgsz", 320))
+    kw = {
+        "conf": float(cfg.get("conf", 0.75)),
+        "device": str(cfg.get("device", "cpu")),
+        "runtime": str(cfg.get("runtime", "torch")),
+        "precision": str(cfg.get("precision", "fp32")),
+        **refine_kwargs(cfg.get("mask_refine")),
+    }
+    search = YoloSegmenter(weights, imgsz=imgsz, input_hw=letterbox_hw(frame_hw, imgsz), **kw)
+    win = cfg.get("window") or {}
+    if not win.get("enabled", False):
+        return search
+    from nser.perception.window import WindowedSegmenter
+
+    w_imgsz = int(win.get("imgsz") or imgsz // 2)
+    track = YoloSegmenter(weights, imgsz=w_imgsz, input_hw=(w_imgsz, w_imgsz), **kw)
+    side = round(w_imgsz * max(frame_hw) / imgsz)  # the search's pixel scale
+    return WindowedSegmenter(
+        search, track, side, float(win.get("margin", 0.25)), int(win.get("edge_px", 2))
+    )

@@ -17,7 +17,7 @@ import cv2
 import numpy as np
 import torch
 
-from nser.core.errors import DataError, check_choice
+from nser.core.errors import ConfigError, DataError, check_choice
 from nser.data.splitter_data import INPUT_MODES, paste_back, prepare_input
 from nser.geometry.obb import PART_BACK, PART_FRONT
 
@@ -74,6 +74,43 @@ class SplitterPredictor:
         self.full_size = None if full_size is None else tuple(int(v) for v in full_size)
         self.device = torch.device(device)
         self.module = module.to(self.device).eval()
+        self.runtime, self.precision = "torch", "fp32"
+        self._cpu = None  # a CpuNet when the runtime is onnx / openvino
+
+    def set_runtime(
+        self,
+        runtime: str = "torch",
+        precision: str = "fp32",
+        frame_hw: tuple[int, int] | None = None,
+    ) -> SplitterPredictor:
+        """Run the network under ``runtime`` (``torch``, ``onnx``, ``openvino``) at
+        ``precision`` (``fp32``; ``bf16``: torch autocast or OpenVINO's hint). The CPU runtimes
+        take one fixed input size, exported once per weights to the export cache: the ROI side,
+        the training ``full_size``, or else ``frame_hw`` (the frames' size)."""
+        from nser.deploy.runtime import check_runtime
+
+        check_runtime(runtime, precision, "perception.")
+        if precision == "int8":
+            raise ConfigError(
+                "perception.precision=int8 is not built for the splitter; use fp32 or bf16."
+            )
+        self.runtime, self.precision, self._cpu = runtime, precision, None
+        if runtime == "torch":
+            return self
+        if self.mode == "roi":
+            hw = (self.roi_size, self.roi_size)
+        else:
+            hw = self.full_size or frame_hw
+        if hw is None:
+            raise ConfigError(
+                f"perception.runtime={runtime} runs the full-frame splitter at one input size: "
+                "give the frame size (frame_hw)."
+            )
+        self._cpu = _exported_splitter(
+            self.module.net, tuple(int(v) for v in hw), runtime, precision
+        )
+        self._cpu_hw = tuple(int(v) for v in hw)
+        return self
 
     @staticmethod
     def _bad(path: Path, exc: BaseException) -> str:
@@ -100,9 +137,14 @@ class SplitterPredictor:
         )
         image = torch.from_numpy(np.ascontiguousarray(x_rgb.transpose(2, 0, 1))).float() / 255.0
         m = torch.from_numpy(x_mask.astype(np.float32))[None]
-        with torch.inference_mode():
-            out = self.module(image[None].to(self.device), m[None].to(self.device))
-        out = out[0].float().cpu().numpy().transpose(1, 2, 0)  # S×S×2
+        if self._cpu is not None and tuple(image.shape[1:]) == self._cpu_hw:
+            out = self._cpu.run(torch.cat([image, m])[None].numpy())[0].transpose(1, 2, 0)
+        else:
+            from nser.core.precision import inference_autocast
+
+            with torch.inference_mode(), inference_autocast(self.precision, str(self.device)):
+                out = self.module(image[None].to(self.device), m[None].to(self.device))
+            out = out[0].float().cpu().numpy().transpose(1, 2, 0)  # S×S×2
         if box is not None:
             return paste_back(out, box, (h, w), cv2.INTER_LINEAR, fill=-np.inf)
         if out.shape[:2] != (h, w):
@@ -129,3 +171,23 @@ class SplitterPredictor:
         return parts
 
     __call__ = predict
+
+
+def _exported_splitter(net: torch.nn.Module, hw: tuple[int, int], runtime: str, precision: str):
+    """The splitter network as an ONNX graph at input 1×4×H×W (cached by its weights), compiled
+    for ``runtime``."""
+    import hashlib
+
+    from nser.deploy.runtime import CpuNet, cache_dir, export_onnx
+
+    h = hashlib.sha1(repr(hw).encode())
+    for k, v in net.state_dict().items():
+        h.update(k.encode())
+        h.update(v.detach().cpu().float().numpy().tobytes())
+    path = cache_dir() / f"splitter-{h.hexdigest()[:16]}.onnx"
+    if not path.is_file():
+        import copy
+
+        cpu_net = copy.deepcopy(net).float().eval().cpu().to(memory_format=torch.contiguous_format)
+        export_onnx(cpu_net, (torch.zeros(1, 4, *hw),), path, ["x"], ["logits"])
+    return CpuNet(path, runtime, precision)

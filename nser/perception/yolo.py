@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import functools
 import logging
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -57,6 +58,55 @@ def build_yolo(weights: str | None):
             "`python -m nser.train experiment=yolo_sim`, or give the path of a .pt you have."
         )
     return YOLO(str(p), task="segment")
+
+
+def letterbox_hw(frame_hw: tuple[int, int], imgsz: int, stride: int = 32) -> tuple[int, int]:
+    """The network input (h, w) of a frame at ``imgsz``: its long side scaled to ``imgsz``, each
+    side padded to a multiple of the stride (ultralytics' minimal rectangular letterbox)."""
+    h, w = frame_hw
+    s = imgsz / max(h, w)
+    return math.ceil(h * s / stride) * stride, math.ceil(w * s / stride) * stride
+
+
+def exported_yolo(weights: str | None, runtime: str, input_hw: tuple[int, int]) -> Path:
+    """YOLO exported by ultralytics for a CPU runtime (``onnx``: a .onnx file; ``openvino``: an
+    IR folder), fixed batch 1 and input ``input_hw``, fp32 weights; made once per weights file
+    and shape in the export cache (:func:`nser.deploy.runtime.cache_dir`)."""
+    import os
+    import shutil
+
+    from nser.deploy.runtime import cache_dir, file_key
+
+    trained = bool(weights) and not str(weights).endswith((".yaml", ".yml"))
+    key = file_key(
+        weights if trained else None, "yolo", str(weights or ARCH_YAML), runtime, input_hw
+    )
+    name = f"yolo-{key}"
+    target = cache_dir() / (f"{name}.onnx" if runtime == "onnx" else f"{name}_openvino_model")
+    if target.exists():
+        return target
+    tmp = cache_dir() / f"tmp-{name}-{os.getpid()}"
+    tmp.mkdir(parents=True, exist_ok=True)
+    try:
+        pt = tmp / f"{name}.pt"
+        build_yolo(weights).save(str(pt))
+        from ultralytics import YOLO
+
+        kw = {"simplify": False} if runtime == "onnx" else {}
+        out = YOLO(str(pt), task="segment").export(
+            format=runtime,
+            imgsz=list(input_hw),
+            dynamic=False,
+            half=False,
+            batch=1,
+            device="cpu",
+            verbose=False,
+            **kw,
+        )
+        os.replace(out, target)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    return target
 
 
 @dataclass
@@ -124,16 +174,45 @@ class YoloSegmenter:
         device: str = "cpu",
         refine_radius: int = REFINE_RADIUS,
         refine_eps: float = REFINE_EPS,
+        runtime: str = "torch",
+        precision: str = "fp32",
+        input_hw: tuple[int, int] | None = None,
     ) -> None:
+        """``runtime``: ``torch``, or ``onnx`` / ``openvino`` (exported once, fixed input
+        ``input_hw``, which those need: :func:`letterbox_hw` of the frames); ``precision``:
+        ``fp32`` or ``bf16`` (torch autocast; OpenVINO's precision hint)."""
         if not (isinstance(refine_radius, int) and refine_radius >= 0):
             raise ConfigError(
                 f"mask_refine.radius={refine_radius!r} must be an integer >= 0 (0: no refinement)."
             )
         if not float(refine_eps) > 0:
             raise ConfigError(f"mask_refine.eps={refine_eps!r} must be > 0.")
-        self.model = build_yolo(weights)
-        self.imgsz, self.conf, self.device = int(imgsz), float(conf), device
+        from nser.deploy.runtime import check_runtime
+
+        check_runtime(runtime, precision, "perception.")
+        if precision == "int8":
+            raise ConfigError(
+                "perception.precision=int8 is not built for YOLO (it needs calibrated "
+                "quantisation of its detection head); use fp32 or bf16."
+            )
+        self.runtime, self.precision = runtime, precision
         self.refine_radius, self.refine_eps = int(refine_radius), float(refine_eps)
+        self.imgsz, self.conf, self.device = int(imgsz), float(conf), device
+        if runtime == "torch":
+            self.model = build_yolo(weights)
+        else:
+            if input_hw is None:
+                raise ConfigError(
+                    f"perception.runtime={runtime} needs the network's fixed input size "
+                    "(input_hw: letterbox_hw of the frame size)."
+                )
+            from ultralytics import YOLO
+
+            ensure_offline()
+            disable_ultralytics_sync()
+            self.imgsz = tuple(int(v) for v in input_hw)
+            self.model = YOLO(str(exported_yolo(weights, runtime, self.imgsz)), task="segment")
+            self._warm()
         names = getattr(self.model, "names", None) or {}
         if self.model.task != "segment":
             raise DataError(
@@ -141,17 +220,45 @@ class YoloSegmenter:
             )
         self.names = names
 
+    def _predict(self, bgr: np.ndarray):
+        from nser.core.precision import inference_autocast
+
+        prec = self.precision if self.runtime == "torch" else "fp32"
+        with inference_autocast(prec, self.device):
+            return self.model.predict(
+                bgr,
+                imgsz=self.imgsz,
+                conf=self.conf,
+                retina_masks=True,
+                verbose=False,
+                device=self.device,
+                predictor=_logits_predictor() if self.refine_radius else None,
+            )[0]
+
+    def _warm(self) -> None:
+        """Set up ultralytics' predictor; for OpenVINO, compile with the precision asked for
+        (ultralytics leaves the hint unset, and OpenVINO then picks bf16 on AMX CPUs)."""
+        h, w = self.imgsz
+        self._predict(np.zeros((h, w, 3), np.uint8))
+        if self.runtime != "openvino":
+            return
+        import openvino as ov
+
+        backend = self.model.predictor.model.backend
+        core = ov.Core()
+        xml = next(Path(self.model.ckpt_path or self.model.model_name).glob("*.xml"))
+        config = {
+            "PERFORMANCE_HINT": "LATENCY",
+            "INFERENCE_PRECISION_HINT": "bf16" if self.precision == "bf16" else "f32",
+        }
+        backend.compile_model = functools.partial(
+            core.compile_model, device_name="CPU", config=config
+        )
+        backend.ov_compiled_model = backend.compile_model(core.read_model(str(xml)))
+
     def __call__(self, rgb: np.ndarray) -> Segmentation | None:
         bgr = cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR)  # ultralytics treats arrays as BGR
-        r = self.model.predict(
-            bgr,
-            imgsz=self.imgsz,
-            conf=self.conf,
-            retina_masks=True,
-            verbose=False,
-            device=self.device,
-            predictor=_logits_predictor() if self.refine_radius else None,
-        )[0]
+        r = self._predict(bgr)
         if r.masks is None or r.boxes is None or len(r.boxes) == 0:
             return None
         i = int(r.boxes.conf.argmax())

@@ -1,0 +1,251 @@
+"""The teacher's fast paths: YOLO on a tracking window (mapped back to the frame exactly) and the
+CPU runtimes (onnxruntime, OpenVINO) for YOLO and the splitter, with clear errors when a
+runtime's extra is missing."""
+
+from __future__ import annotations
+
+import sys
+
+import numpy as np
+import pytest
+
+from nser.core.errors import ConfigError
+from nser.perception.window import (
+    Window,
+    WindowedSegmenter,
+    mask_box,
+    paste,
+    touches_edge,
+    window_for,
+)
+from nser.perception.yolo import Segmentation, letterbox_hw
+
+H, W = 120, 200
+
+
+@pytest.fixture(autouse=True)
+def _cache(tmp_path, monkeypatch):
+    """Exports go to a per-test cache."""
+    monkeypatch.setenv("NSER_CACHE_DIR", str(tmp_path / "cache"))
+
+
+def _frame(cx: float, cy: float, seed: int = 0) -> np.ndarray:
+    """Noise with a red rotated 'car' (a quadrilateral) at (cx, cy)."""
+    import cv2
+
+    rng = np.random.default_rng(seed)
+    rgb = rng.integers(0, 150, (H, W, 3), dtype=np.uint8)
+    c, s = np.cos(0.4), np.sin(0.4)
+    corners = np.array([[-18, -9], [18, -9], [18, 9], [-18, 9]], float)
+    pts = corners @ np.array([[c, s], [-s, c]]) + (cx, cy)
+    cv2.fillPoly(rgb, [np.round(pts).astype(np.int32)], (230, 20, 20))
+    return rgb
+
+
+class ColourSegmenter:
+    """A deterministic per-pixel 'model': the red pixels (what a segmenter is, minus learning),
+    so the windowed and the full-frame result must be the same pixels."""
+
+    def __init__(self) -> None:
+        self.shapes: list[tuple[int, int]] = []
+
+    def __call__(self, rgb: np.ndarray) -> Segmentation | None:
+        from nser.data.runs import mask_polygon
+
+        self.shapes.append(rgb.shape[:2])
+        m = (rgb[..., 0] > 200) & (rgb[..., 1] < 60)
+        if not m.any():
+            return None
+        poly = mask_polygon(m, min_pixels=1)
+        return Segmentation(m, 0.9, poly if poly is not None else np.zeros((0, 2)), m.copy())
+
+
+def test_window_geometry():
+    assert mask_box(np.zeros((4, 4), bool)) is None
+    m = np.zeros((H, W), bool)
+    m[30:40, 50:70] = True
+    assert mask_box(m) == (50, 30, 70, 40)
+    win = window_for((50, 30, 70, 40), (H, W), 64, 0.25)
+    assert win.side == 64 and 0 <= win.x0 <= 50 and win.x0 + 64 >= 70
+    # a box near the frame's corner: the window is shifted inside the frame, stays square
+    win = window_for((0, 0, 10, 10), (H, W), 64, 0.25)
+    assert (win.x0, win.y0, win.side) == (0, 0, 64)
+    # large boxes grow the window; as large as the frame's short side: the full frame
+    assert window_for((0, 0, 60, 60), (H, W), 64, 0.25).side == 90
+    assert window_for((0, 0, 100, 100), (H, W), 64, 0.25) is None
+    # edges: an inner side counts, a side on the frame's border does not
+    win = Window(10, 0, 64)
+    assert touches_edge((0, 20, 20, 30), win, (H, W), 2)  # left side, inner
+    assert not touches_edge((20, 0, 30, 10), win, (H, W), 2)  # top side = frame border
+    assert touches_edge((20, 20, 64, 30), win, (H, W), 2)  # right side, inner
+    assert not touches_edge((5, 5, 50, 50), win, (H, W), 2)
+
+
+def test_paste_maps_back_exactly():
+    win = Window(30, 20, 50)
+    m = np.zeros((50, 50), bool)
+    m[10:20, 5:25] = True
+    seg = Segmentation(m, 0.8, np.array([[5.0, 10.0], [24.0, 19.0]]), m)
+    out = paste(seg, win, (H, W))
+    assert out.mask.shape == (H, W) and out.raw_mask.shape == (H, W)
+    assert mask_box(out.mask) == (35, 30, 55, 40)
+    assert np.allclose(out.polygon, [[35, 30], [54, 39]]) and out.confidence == 0.8
+
+
+def test_windowed_equals_full_frame_where_the_car_is_inside():
+    """The windowed path gives the full-frame path's mask (and keypoints) pixel for pixel."""
+    from nser.geometry.obb import keypoints_from_parts
+
+    full, track = ColourSegmenter(), ColourSegmenter()
+    seg = WindowedSegmenter(full, track, side=64, margin=0.25)
+    frames = [_frame(100 + 3 * i, 60 - 2 * i, i) for i in range(4)]
+    outs = [seg(f) for f in frames]
+    assert seg.searches == 1 and seg.hits == 3  # the first frame searches, then it tracks
+    assert track.shapes == [(64, 64)] * 3
+    for f, out in zip(frames, outs, strict=True):
+        ref = full(f)
+        assert np.array_equal(out.mask, ref.mask) and np.array_equal(out.raw_mask, ref.raw_mask)
+        # a part map split by the image column: keypoints of both paths coincide
+        cols = np.arange(W)[None, :] < ref.mask.nonzero()[1].mean()
+        parts = [
+            np.where(m, np.where(cols, 1, 2), 0).astype(np.uint8) for m in (out.mask, ref.mask)
+        ]
+        ka, kb = (keypoints_from_parts(p).points for p in parts)
+        assert np.abs(ka - kb).max() <= 1e-9
+        assert np.abs(np.sort(out.polygon, 0) - np.sort(ref.polygon, 0)).max() <= 1.0
+
+
+def test_window_falls_back_to_the_full_frame():
+    full, track = ColourSegmenter(), ColourSegmenter()
+    seg = WindowedSegmenter(full, track, side=64, margin=0.25)
+    seg(_frame(60, 60))
+    # the car jumped far away: the window sees nothing → a full-frame search finds it
+    out = seg(_frame(160, 40))
+    assert seg.searches == 2 and seg.hits == 0 and out is not None
+    assert abs(mask_box(out.mask)[0] - 140) < 8
+    # the car moved so that its mask reaches the window's inner edge → full search
+    seg.box = (100, 40, 136, 80)
+    before = seg.searches
+    seg(_frame(100, 60))
+    assert seg.searches == before + 1
+    # lost: nothing anywhere → None, and the next frame searches the full frame
+    blank = np.zeros((H, W, 3), np.uint8)
+    assert seg(blank) is None and seg.box is None
+    seg.reset()
+    assert seg.window is None
+
+
+@pytest.mark.slow
+def test_window_with_yolo_returns_frame_sized_masks(tmp_path):
+    """The real segmenter in the window (untrained, gate 0: it finds 'something'): masks come
+    back at the frame's size, inside the window."""
+    from nser.perception.yolo import YoloSegmenter
+
+    kw = {"conf": 0.0, "refine_radius": 0}
+    search = YoloSegmenter(None, imgsz=64, **kw)
+    track = YoloSegmenter(None, imgsz=32, **kw)
+    seg = WindowedSegmenter(search, track, side=40, margin=0.0, edge_px=0)
+    rgb = _frame(100, 60)
+    seg.box = (90, 50, 110, 70)
+    out = seg(rgb)
+    if seg.hits:  # found in the window
+        box = mask_box(out.mask)
+        w = seg.window
+        assert out.mask.shape == (H, W)
+        assert (
+            w.x0 <= box[0]
+            and box[2] <= w.x0 + w.side
+            and w.y0 <= box[1]
+            and box[3] <= w.y0 + w.side
+        )
+    else:
+        assert out is None or out.mask.shape == (H, W)
+
+
+def test_letterbox_hw():
+    assert letterbox_hw((360, 640), 640) == (384, 640)
+    assert letterbox_hw((360, 640), 320) == (192, 320)
+    assert letterbox_hw((320, 320), 320) == (320, 320)
+
+
+def test_runtime_errors_name_the_extra(monkeypatch):
+    from nser.deploy.runtime import check_runtime
+
+    monkeypatch.setitem(sys.modules, "openvino", None)  # as if not installed
+    with pytest.raises(ConfigError, match=r"openvino.*\[openvino\]"):
+        check_runtime("openvino", "fp32", "perception.")
+    with pytest.raises(ConfigError, match="perception.precision=bf16 with perception.runtime=onnx"):
+        check_runtime("onnx", "bf16", "perception.")
+    with pytest.raises(ConfigError, match="int8"):
+        check_runtime("torch", "int8")
+    with pytest.raises(ConfigError, match="runtime"):
+        check_runtime("tensorrt", "fp32")
+
+
+def _splitter(tmp_path):
+    import torch
+
+    from nser.models.splitter import SplitterModule
+    from nser.perception.splitter import SplitterPredictor
+
+    torch.manual_seed(0)
+    return SplitterPredictor.from_module(SplitterModule(input_mode="roi", roi_size=32), "cpu")
+
+
+@pytest.mark.parametrize("runtime", ["onnx", "openvino"])
+def test_splitter_runtimes_match_torch(tmp_path, runtime):
+    if runtime == "openvino":
+        pytest.importorskip("openvino")
+    sp = _splitter(tmp_path)
+    rgb = _frame(100, 60)
+    m = (rgb[..., 0] > 200) & (rgb[..., 1] < 60)
+    ref = sp.logits(rgb, m)
+    sp.set_runtime(runtime, "fp32")
+    got = sp.logits(rgb, m)
+    finite = np.isfinite(ref)
+    assert np.array_equal(finite, np.isfinite(got))
+    assert np.abs(got[finite] - ref[finite]).max() <= 1e-3
+    assert np.array_equal(sp.predict(rgb, m) > 0, m)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("runtime", ["onnx", "openvino"])
+def test_yolo_runtimes_match_torch(tmp_path, runtime):
+    """The same weights under onnxruntime / OpenVINO segment as torch does."""
+    if runtime == "openvino":
+        pytest.importorskip("openvino")
+    from ultralytics import YOLO
+
+    from nser.perception.yolo import YoloSegmenter, mask_iou
+
+    weights = tmp_path / "untrained.pt"
+    YOLO("yolo11n-seg.yaml", task="segment").save(str(weights))
+    rgb = _frame(100, 60)
+    kw = {"conf": 0.0, "refine_radius": 0}
+    ref = YoloSegmenter(str(weights), imgsz=64, **kw)(rgb)
+    hw = letterbox_hw((H, W), 64)
+    got = YoloSegmenter(str(weights), imgsz=64, runtime=runtime, input_hw=hw, **kw)(rgb)
+    assert ref is not None and got is not None  # gate 0: the untrained net finds 'something'
+    assert abs(ref.confidence - got.confidence) <= 1e-3
+    assert mask_iou(ref.mask, got.mask) >= 0.95
+
+
+def test_cpu_runtime_needs_the_input_size():
+    from nser.perception.yolo import YoloSegmenter
+
+    with pytest.raises(ConfigError, match="input_hw"):
+        YoloSegmenter(None, imgsz=64, runtime="onnx")
+
+
+def test_perception_config_builds_the_window():
+    from types import SimpleNamespace
+
+    from nser.perception.learned import build_segmenter
+    from nser.perception.yolo import YoloSegmenter
+
+    intr = SimpleNamespace(width=W, height=H)
+    cfg = {"imgsz": 64, "window": {"enabled": True, "imgsz": 32, "margin": 0.1}}
+    seg = build_segmenter(None, cfg, intr)
+    assert isinstance(seg, WindowedSegmenter) and seg.side == 100  # 32 × 200 / 64
+    assert seg.search.imgsz == 64 and seg.track.imgsz == 32 and seg.margin == 0.1
+    assert isinstance(build_segmenter(None, {"imgsz": 64}, intr), YoloSegmenter)
