@@ -3,6 +3,10 @@ name: student
 label: student
 checkpoint: ${oc.select:ckpt,null}
 device: cpu
-precision: auto      # fp32 | bf16 | auto (bf16 on CPUs with native bf16: AMX / AVX512-BF16)
+runtime: auto        # torch | onnx (onnxruntime) | openvino | auto (onnx for a .onnx file, else torch);
+                     #   a .ckpt under onnx / openvino is exported once to the cache (nser.deploy.runtime)
+precision: auto      # fp32 | bf16 | int8 | auto (torch: bf16 on CPUs with native bf16, AMX / AVX512-BF16;
+                     #   onnx / openvino: the file's); bf16: torch or openvino; int8: a quantised .onnx
+                     #   from `python -m nser.export ckpt=X export.precision=int8`
 quantize: error_feedback   # how the continuous output becomes an integer PCMD: error_feedback
                            #   (the rounding error carried to the next command) | round

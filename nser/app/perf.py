@@ -117,6 +117,34 @@ def render_frames(sim: Mapping, camera: Mapping, altitude: float, gimbal_deg: fl
     return frames, goal.points, intr
 
 
+def calibration_frames(
+    sim: Mapping,
+    camera: Mapping,
+    altitude: float,
+    gimbal_deg: float,
+    quality: str,
+    n: int = 32,
+    seed: int = 0,
+) -> list[np.ndarray]:
+    """RGB twin frames for int8 calibration: the start poses and the goal, jittered (seeded,
+    σ 0.4 m and 20°), so the activations' ranges are those of flights and not of the timed frames."""
+    from nser.sim.poses import Pose2D, jitter
+    from nser.sim.twin import Twin
+
+    poses = [Pose2D.from_cfg(p) for p in sim["poses"].values()] + [Pose2D.from_cfg(sim["goal"])]
+    rng = np.random.default_rng(seed)
+    twin = Twin(sim, camera, quality=quality)
+    try:
+        twin.set_gimbal(gimbal_deg)
+        out = []
+        for i in range(int(n)):
+            p = jitter(poses[i % len(poses)], rng, 0.4, 20.0)
+            out.append(twin.render(p.x, p.y, altitude, p.yaw, rgb=True).rgb)
+    finally:
+        twin.close()
+    return out
+
+
 def _count(model: Any, shape: tuple[int, ...]) -> float:
     from nser.models.student import count_flops
 

@@ -1,10 +1,11 @@
-"""The student as ONNX: export from a checkpoint, run it with onnxruntime.
+"""The student as ONNX: export from a checkpoint, quantise it to int8, run it on the CPU.
 
 The graph is the network alone (a normalised 3×224×224 RGB batch → tanh outputs in [−1, 1]),
 with a dynamic batch axis. What the network does not contain — the input size, the ImageNet
 statistics and the label bounds that map outputs back to integer PCMD — is stored in the
 model's metadata (``metadata_props``), so an ``.onnx`` file flies by itself:
-:class:`OnnxStudent` reads it back and reproduces ``StudentModule.predict_pcmd`` exactly.
+:class:`OnnxStudent` reads it back and reproduces ``StudentModule.predict_pcmd`` exactly, under onnxruntime or OpenVINO (:mod:`nser.deploy.runtime`). An int8 file
+(:func:`quantize_student_int8`, calibrated on twin frames) says so in its metadata.
 """
 
 from __future__ import annotations
@@ -20,9 +21,10 @@ from typing import Any
 
 import numpy as np
 
-from nser.core.errors import ConfigError, DataError
+from nser.core.errors import DataError
 from nser.core.io import atomic_write_bytes
 from nser.data.normalization import CommandBounds, denormalize, to_pcmd
+from nser.deploy.runtime import CpuNet, onnx_metadata, quantize_int8, require_onnx
 
 OPSET = 18
 INPUT_NAME = "image"
@@ -30,23 +32,10 @@ OUTPUT_NAME = "command"
 META_KEY = "nser"
 
 
-def _require_onnx() -> None:
-    try:
-        import onnx  # noqa: F401
-        import onnxruntime  # noqa: F401
-    except ImportError as exc:
-        raise ConfigError(
-            f"the ONNX student needs the packages onnx, onnxscript and onnxruntime ({exc}), "
-            'which the `onnx` extra brings: `pip install -e ".[onnx]"` (`.[dev]` includes it). '
-            "They cannot go into the drone environment (parrot-olympe pins protobuf 3.19.4): "
-            "fly a .ckpt checkpoint there."
-        ) from exc
-
-
 def export_student_onnx(module: Any, path: str | os.PathLike, opset: int = OPSET) -> Path:
     """Write a :class:`~nser.models.student.StudentModule` to ``path`` (atomic: a temporary
     file is renamed into place), with its bounds and input size in the metadata."""
-    _require_onnx()
+    require_onnx()
     import onnx
     import torch
 
@@ -85,41 +74,53 @@ def export_student_onnx(module: Any, path: str | os.PathLike, opset: int = OPSET
 
 
 class OnnxStudent:
-    """An exported student under onnxruntime: ``predict_pcmd(rgb)`` like the torch module."""
+    """An exported student on the CPU: ``predict_pcmd(rgb)`` like the torch module.
 
-    def __init__(self, path: str | os.PathLike, threads: int | None = None) -> None:
-        _require_onnx()
-        import onnxruntime as ort
+    ``runtime``: ``onnx`` (onnxruntime) or ``openvino``; ``precision``: ``fp32``, ``bf16``
+    (OpenVINO on a native-bf16 CPU) or None, the file's own (``int8`` for a quantised file).
+    """
 
+    def __init__(
+        self,
+        path: str | os.PathLike,
+        threads: int | None = None,
+        runtime: str = "onnx",
+        precision: str | None = None,
+    ) -> None:
+        require_onnx()
         self.path = Path(path)
         if not self.path.is_file():
             raise DataError(
                 f"ONNX student {self.path} does not exist; write one with "
                 "`python -m nser.export ckpt=PATH/best.ckpt`."
             )
-        opts = ort.SessionOptions()
-        if threads:
-            opts.intra_op_num_threads = int(threads)
-        try:
-            self.session = ort.InferenceSession(
-                str(self.path), opts, providers=["CPUExecutionProvider"]
-            )
-        except Exception as exc:  # noqa: BLE001 - onnxruntime raises its own exception types
-            raise DataError(f"{self.path} is not a readable ONNX model ({exc}).") from exc
-        raw = self.session.get_modelmeta().custom_metadata_map.get(META_KEY)
+        raw = onnx_metadata(self.path).get(META_KEY)
         if raw is None:
             raise DataError(
                 f"{self.path} has no '{META_KEY}' metadata (bounds, input size): it was not "
                 "written by `python -m nser.export`; export the student checkpoint again."
             )
         self.meta = json.loads(raw)
+        file_precision = str(self.meta.get("precision", "fp32"))
+        if precision in (None, "auto"):
+            precision = file_precision
+        if file_precision == "int8" and precision != "int8":
+            raise DataError(
+                f"{self.path} is an int8 (quantised) student; it runs at precision=int8 only."
+            )
+        if precision == "int8" and file_precision != "int8":
+            raise DataError(
+                f"{self.path} is an fp32 student: precision=int8 needs a quantised file, from "
+                "`python -m nser.export ckpt=PATH export.precision=int8`."
+            )
+        self.net = CpuNet(self.path, runtime, precision, threads)
+        self.runtime, self.precision = runtime, precision
         self.image_size = int(self.meta["image_size"])
         self.bounds = CommandBounds.from_dict(self.meta["bounds"])
-        self.input_name = self.session.get_inputs()[0].name
 
     def forward(self, x: np.ndarray) -> np.ndarray:
         """Normalised NCHW float32 batch → tanh outputs (N, 3)."""
-        return self.session.run(None, {self.input_name: np.ascontiguousarray(x, np.float32)})[0]
+        return self.net.run(x)
 
     def predict_pcmd(self, rgb: np.ndarray, rounded: bool = True) -> np.ndarray:
         """One RGB uint8 frame → integer PCMD (roll, pitch, yaw), as ``StudentModule`` does
@@ -129,3 +130,24 @@ class OnnxStudent:
         x = preprocess(rgb, self.image_size).numpy()[None]
         y = self.forward(x)[0]
         return to_pcmd(y, self.bounds) if rounded else denormalize(y, self.bounds)
+
+
+def quantize_student_int8(
+    fp32_onnx: str | os.PathLike, dst: str | os.PathLike, frames: list[np.ndarray]
+) -> Path:
+    """An exported student quantised to int8 (static, QDQ), calibrated on RGB ``frames`` (twin
+    frames of the flights it will fly: the activations' ranges come from them)."""
+    from nser.data.student_data import preprocess
+
+    meta = json.loads(onnx_metadata(fp32_onnx)[META_KEY])
+    size = int(meta["image_size"])
+    feeds = [{INPUT_NAME: preprocess(f, size).numpy()[None]} for f in frames]
+    path = quantize_int8(fp32_onnx, dst, feeds)
+    import onnx
+
+    model = onnx.load(str(path))
+    for p in model.metadata_props:
+        if p.key == META_KEY:
+            p.value = json.dumps({**meta, "precision": "int8", "calibration_frames": len(frames)})
+    atomic_write_bytes(path, model.SerializeToString())
+    return path

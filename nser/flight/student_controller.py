@@ -26,6 +26,8 @@ from nser.geometry.camera import Intrinsics
 from nser.perception.base import Observation
 
 QUANTIZERS = ("round", "error_feedback")
+STUDENT_RUNTIMES = ("torch", "onnx", "openvino")  # those of nser.deploy.runtime
+STUDENT_PRECISIONS = ("auto", "fp32", "bf16", "int8")
 DEFAULT_QUANTIZE = "error_feedback"  # measured better near the goal (README, student section)
 
 
@@ -45,8 +47,6 @@ class StudentController:
 
     @classmethod
     def from_config(cls, cfg: Mapping[str, Any], intr: Intrinsics) -> StudentController:
-        from nser.models.student import StudentModule
-
         ckpt = cfg.get("checkpoint")  # .ckpt (torch) or .onnx (from `python -m nser.export`)
         if not ckpt:
             raise DataError(
@@ -58,23 +58,36 @@ class StudentController:
             )
         precision = str(cfg.get("precision", "auto"))
         quantize = str(cfg.get("quantize", DEFAULT_QUANTIZE))
-        if str(ckpt).endswith(".onnx"):
-            from nser.deploy.onnx import OnnxStudent
-
-            if precision == "bf16":
-                raise ConfigError(
-                    f"controller.precision=bf16 applies to torch checkpoints; {ckpt} is an ONNX "
-                    "file (fp32, onnxruntime): use controller.precision=auto or fp32."
-                )
-            return cls(OnnxStudent(ckpt), quantize)
-        try:
-            module = StudentModule.load_from_checkpoint(
-                str(ckpt), map_location=str(cfg.get("device", "cpu")), weights_only=False
+        is_onnx = str(ckpt).endswith(".onnx")
+        runtime = str(cfg.get("runtime", "auto"))
+        if runtime == "auto":
+            runtime = "onnx" if is_onnx else "torch"
+        if runtime not in STUDENT_RUNTIMES or precision not in STUDENT_PRECISIONS:
+            raise ConfigError(
+                f"controller.runtime={runtime!r} / controller.precision={precision!r}: choose a "
+                f"runtime of {['auto', *STUDENT_RUNTIMES]} and a precision of "
+                f"{list(STUDENT_PRECISIONS)}."
             )
-        except Exception as exc:  # noqa: BLE001 - any unreadable file gets the same clear message
-            raise DataError(
-                f"{ckpt} is not a student checkpoint of this project ({type(exc).__name__}: {exc}); it comes from `python -m nser.train experiment=student_pretrain_sim`."
-            ) from exc
+        if runtime != "torch":
+            from nser.deploy.onnx import OnnxStudent
+            from nser.deploy.runtime import check_runtime
+
+            # auto: an .onnx file's own precision; a .ckpt exported in fp32
+            prec = None if precision == "auto" else precision
+            prec = prec or (None if is_onnx else "fp32")
+            check_runtime(runtime, prec or "fp32", "controller.")
+            path = ckpt if is_onnx else _exported(ckpt, prec)
+            return cls(OnnxStudent(path, runtime=runtime, precision=prec), quantize)
+        if is_onnx:
+            raise ConfigError(
+                f"{ckpt} is an ONNX file: run it with controller.runtime=onnx or openvino "
+                "(runtime=torch needs the .ckpt checkpoint)."
+            )
+        if precision == "int8":
+            from nser.deploy.runtime import check_runtime
+
+            check_runtime(runtime, precision, "controller.")
+        module = _load_module(ckpt, str(cfg.get("device", "cpu")))
         module.set_inference_precision(precision)
         return cls(module, quantize)
 
@@ -107,9 +120,39 @@ class StudentController:
         )
 
 
+def _load_module(ckpt: Any, device: str = "cpu") -> Any:
+    from nser.models.student import StudentModule
+
+    try:
+        return StudentModule.load_from_checkpoint(
+            str(ckpt), map_location=device, weights_only=False
+        )
+    except Exception as exc:  # noqa: BLE001 - any unreadable file gets the same clear message
+        raise DataError(
+            f"{ckpt} is not a student checkpoint of this project ({type(exc).__name__}: {exc}); it comes from `python -m nser.train experiment=student_pretrain_sim`."
+        ) from exc
+
+
+def _exported(ckpt: Any, precision: str | None) -> Path:
+    """A .ckpt as an fp32 ONNX file in the export cache (exported once per checkpoint)."""
+    from nser.deploy.onnx import export_student_onnx
+    from nser.deploy.runtime import cache_dir, file_key
+
+    if precision == "int8":
+        raise ConfigError(
+            "controller.precision=int8 needs a quantised ONNX file, calibrated on twin frames: "
+            f"`python -m nser.export ckpt={ckpt} export.precision=int8`, then fly it with "
+            "ckpt=<that file>."
+        )
+    path = cache_dir() / f"student-{file_key(ckpt)}.onnx"
+    if not path.is_file():
+        export_student_onnx(_load_module(ckpt), path)
+    return path
+
+
 def load_student(ckpt: Any) -> Any:
     """A student checkpoint as a StudentModule in eval mode, or a clear error."""
-    return StudentController.from_config({"checkpoint": ckpt}, None).module
+    return StudentController.from_config({"checkpoint": ckpt, "runtime": "torch"}, None).module
 
 
 class TargetVisibility:
@@ -135,17 +178,11 @@ class TargetVisibility:
     @classmethod
     def from_config(cls, cfg: Mapping[str, Any], intr: Intrinsics) -> TargetVisibility:
         """From ``perception`` (perception=learned): only ``perception.yolo_weights`` is needed."""
-        from nser.perception.learned import _checkpoint
-        from nser.perception.yolo import YoloSegmenter, refine_kwargs
+        from nser.perception.learned import _checkpoint, build_segmenter
 
         weights = _checkpoint(cfg.get("yolo_weights"), "yolo_weights", "yolo_sim")
-        seg = YoloSegmenter(
-            weights,
-            imgsz=int(cfg.get("imgsz", 320)),
-            conf=float(cfg.get("conf", 0.75)),
-            device=str(cfg.get("device", "cpu")),
-            **refine_kwargs(cfg.get("mask_refine")),
-        )
+        # no tracking window: the watch runs every few seconds, not on consecutive frames
+        seg = build_segmenter(weights, {**cfg, "window": {"enabled": False}}, intr)
         return cls(seg, intr.width, cfg.get("min_car_pixels"))
 
     def reset(self) -> None:
