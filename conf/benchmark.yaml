@@ -4,6 +4,9 @@ defaults:
   - camera: anafi
   - drone: anafi
   - controller: teacher
+  - backend: twin          # the throughput rows fly the twin
+  - perception: oracle
+  - flight: default
   - benchmark: latency
   - _self_
   - preset: default

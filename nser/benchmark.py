@@ -3,6 +3,9 @@
 - ``benchmark=latency`` (default): paper Table 4 — per-frame latency of the teacher paths and the
   students over the same 640×360 twin frames, 30 trials after warm-up, on the CPU and on CUDA
   when present, with parameters, FLOPs and peak memory (:mod:`nser.app.perf`).
+  Then the closed-loop evaluation throughput (``benchmark.throughput``): twin flights per
+  minute and simulated seconds per wall second for the oracle teacher, the learned teacher
+  and the student.
 - ``benchmark=render``: frames/s of the twin at the configured resolution for each render quality,
   with RGB (room + objects) and ground truth only (objects), over the same poses.
 
@@ -89,6 +92,10 @@ def bench_latency(cfg: DictConfig, out: Path) -> dict[str, Any]:
         "altitude": float(cfg.drone.altitude),
         "gimbal_deg": gimbal,
         "threads": b.threads,
+        "sim": to_container(cfg.sim),
+        "camera": to_container(cfg.camera),
+        "quality": str(b.quality),
+        "calibration_frames": int(b.get("calibration_frames", 64)),
     }
     results: dict[str, Any] = {}
     by_device: dict[str, dict[str, Any]] = {}
@@ -108,8 +115,10 @@ def bench_latency(cfg: DictConfig, out: Path) -> dict[str, Any]:
             results[key] = res
             by_device.setdefault(device, {})[name] = res
             log.info("  %s: %.1f ms (%.1f fps)", key, res["avg_ms"], res["fps"])
+    throughput = bench_throughput(cfg, out)
     return {
         "evaluators": results,
+        "throughput": throughput,
         "speedups": {d: perf.speedups(r) for d, r in by_device.items()},
         "skipped_devices": skipped,
         "frames": [f.name for f in frames],
@@ -117,6 +126,36 @@ def bench_latency(cfg: DictConfig, out: Path) -> dict[str, Any]:
         "warmup_passes": int(b.warmup),
         "cuda": torch.cuda.get_device_name(0) if "cuda" in devices else None,
     }
+
+
+def bench_throughput(cfg: DictConfig, out: Path) -> dict[str, Any]:
+    """Closed-loop evaluation throughput per controller (``benchmark.throughput``), each in its
+    own process like the latency rows."""
+    from nser.app import perf
+
+    tp = to_container(cfg.benchmark.get("throughput") or {})
+    kinds = [str(k) for k in tp.get("controllers") or []]
+    if not kinds or int(tp.get("flights", 0)) < 1:
+        return {}
+    check_range("benchmark.throughput.flights", int(tp["flights"]), 1, 10_000)
+    check_range("benchmark.throughput.timeout_s", float(tp["timeout_s"]), 1.0, 600.0)
+    keys = ("sim", "camera", "drone", "backend", "flight", "controller", "perception")
+    base = {k: to_container(cfg[k]) for k in keys}
+    rows: dict[str, Any] = {}
+    for kind in kinds:
+        check_choice("benchmark.throughput.controllers[]", kind, perf.THROUGHPUT)
+        log.info("throughput: %s, %d flights", kind, tp["flights"])
+        args = (kind, base, tp, str(out))
+        fn = perf.time_flights
+        rows[kind] = perf.run_isolated(fn, *args) if cfg.benchmark.isolate else fn(*args)
+        r = rows[kind]
+        log.info(
+            "  %s: %.2f flights/min, %.2f sim s / wall s",
+            kind,
+            r["flights_per_min"],
+            r["sim_s_per_wall_s"],
+        )
+    return rows
 
 
 def run(cfg: DictConfig, out: Path) -> dict:
@@ -136,11 +175,15 @@ def run(cfg: DictConfig, out: Path) -> dict:
             doc["device"] = f"cpu + cuda ({doc['cuda']})"
         from nser.report.tables import table4
 
-        atomic_write_text(out / "latency.md", table4(doc))
+        table = table4(doc)
+        atomic_write_text(out / "latency.md", table)
+        print(table)  # every row side by side, also on the terminal
     write_json(out / "benchmark.json", doc)
     summary = {"benchmark_json": str(out / "benchmark.json"), "evaluators": doc["evaluators"]}
     if "speedups" in doc:
         summary["speedups"] = doc["speedups"]
+    if doc.get("throughput"):
+        summary["throughput"] = doc["throughput"]
     return summary
 
 

@@ -249,3 +249,81 @@ def test_perception_config_builds_the_window():
     assert isinstance(seg, WindowedSegmenter) and seg.side == 100  # 32 × 200 / 64
     assert seg.search.imgsz == 64 and seg.track.imgsz == 32 and seg.margin == 0.1
     assert isinstance(build_segmenter(None, {"imgsz": 64}, intr), YoloSegmenter)
+
+
+def test_evaluator_names_and_devices():
+    from nser.app.perf import EVALUATORS, SPECS, runs_on
+
+    assert len(set(EVALUATORS)) == len(EVALUATORS)
+    for name, spec in SPECS.items():
+        assert spec.name == name
+    assert SPECS["teacher_roi_window_openvino_bf16"].window
+    assert SPECS["student_fast_onnx_int8"].precision == "int8"
+    assert not runs_on("student_openvino", "cuda") and runs_on("teacher_roi_window", "cuda")
+    # the historical names stay
+    assert {"teacher_full", "student_onnx", "student_fast_bf16"} <= set(EVALUATORS)
+
+
+def test_table4_has_the_paper_rows_and_throughput():
+    from nser.report.tables import table4
+
+    row = dict.fromkeys(("avg_ms", "std_ms", "median_ms", "min_ms", "max_ms", "fps"), 10.0)
+    doc = {
+        "evaluators": {
+            "teacher_full": {**row, "avg_ms": 80.0, "params": 1, "gflops": 1.0},
+            "student": {**row, "params": 1, "gflops": 1.0},
+        },
+        "throughput": {
+            "oracle": {
+                "flights": 2,
+                "flights_per_min": 12.0,
+                "sim_s_per_wall_s": 6.0,
+                "wall_ms_per_frame": 11.1,
+                "statuses": {"arrived": 2},
+            },
+            "learned": {"skipped": "no weights"},
+        },
+    }
+    md = table4(doc)
+    assert "| paper: NSER IBVS (≙ teacher_full) |" in md and "20.69" in md
+    assert "| student | " in md and "8.0×" in md  # 80 / 10 ms
+    assert "| oracle | 2 | 12.00 | 6.00 | 11.1 | arrived 2 |" in md
+
+
+@pytest.mark.slow
+def test_benchmark_fast_paths_and_throughput(tmp_path):
+    import json
+
+    from conftest import run_job
+
+    pytest.importorskip("openvino")
+    out = tmp_path / "bench"
+    r = run_job(
+        "benchmark",
+        "benchmark.evaluators=[teacher_roi_window,teacher_roi_openvino,student_fast_onnx_int8,"
+        "student_fast_openvino]",
+        "benchmark.trials=2",
+        "benchmark.warmup=1",
+        "benchmark.frames=2",
+        "benchmark.isolate=false",
+        "benchmark.weights.yolo_imgsz=320",
+        "benchmark.calibration_frames=4",
+        "benchmark.throughput.flights=1",
+        "benchmark.throughput.timeout_s=2",
+        "benchmark.throughput.controllers=[oracle,student]",
+        "camera.width=320",
+        "camera.height=180",
+        f"hydra.run.dir={out}",
+        timeout=1800,
+    )
+    assert r.returncode == 0, r.stderr[-3000:]
+    doc = json.loads((out / "benchmark.json").read_text())
+    ev = doc["evaluators"]
+    assert ev["teacher_roi_window"]["window_hits"] == 4  # every timed frame tracked
+    assert ev["teacher_roi_window"]["yolo_window_input"] == [160, 160]
+    assert ev["teacher_roi_openvino"]["runtime"] == "openvino"
+    assert ev["student_fast_onnx_int8"]["precision"] == "int8"
+    tp = doc["throughput"]
+    assert set(tp) == {"oracle", "student"} and tp["oracle"]["flights"] == 1
+    assert tp["oracle"]["sim_s_per_wall_s"] > 0 and tp["student"]["frames"] > 0
+    assert "| Closed loop |" in (out / "latency.md").read_text()

@@ -29,7 +29,6 @@ either way).
 
 from __future__ import annotations
 
-import math
 import os
 import resource
 import sys
@@ -42,22 +41,61 @@ from typing import Any
 import numpy as np
 
 from nser.core.errors import check_choice
+from nser.report.paper import PAPER_TEACHER
 
-EVALUATORS = (
-    "teacher_full",
-    "teacher_roi",
-    "teacher_oracle",
-    "student",
-    "student_fast",
-    "student_onnx",
-    "student_fast_onnx",
-    "teacher_full_bf16",
-    "teacher_roi_bf16",
-    "student_bf16",
-    "student_fast_bf16",
-)
-BF16 = "_bf16"  # suffix: the same evaluator under bf16 autocast (nser.core.precision)
-PAPER_TEACHER = "teacher_full"
+
+@dataclass(frozen=True)
+class Spec:
+    """What an evaluator's name says: ``<base>[_window][_onnx|_openvino][_bf16|_int8]``."""
+
+    base: str  # teacher_full | teacher_roi | teacher_oracle | student | student_fast
+    window: bool = False  # YOLO on the tracking window (teacher_roi)
+    runtime: str = "torch"  # torch | onnx | openvino
+    precision: str = "fp32"  # fp32 | bf16 | int8
+
+    @property
+    def name(self) -> str:
+        return (
+            self.base
+            + ("_window" if self.window else "")
+            + ("" if self.runtime == "torch" else f"_{self.runtime}")
+            + ("" if self.precision == "fp32" else f"_{self.precision}")
+        )
+
+
+def _specs() -> list[Spec]:
+    out = [Spec("teacher_full"), Spec("teacher_roi"), Spec("teacher_oracle")]
+    for arch in ("student", "student_fast"):
+        out += [Spec(arch), Spec(arch, runtime="onnx")]
+    out += [Spec(b, precision="bf16") for b in ("teacher_full", "teacher_roi")]
+    out += [Spec(a, precision="bf16") for a in ("student", "student_fast")]
+    # the CPU runtimes and the tracking window (names after the historical ones)
+    for base, window in (("teacher_full", False), ("teacher_roi", False), ("teacher_roi", True)):
+        for rt, prec in (
+            ("torch", "fp32"),
+            ("torch", "bf16"),
+            ("onnx", "fp32"),
+            ("openvino", "fp32"),
+            ("openvino", "bf16"),
+        ):
+            out.append(Spec(base, window, rt, prec))
+    for arch in ("student", "student_fast"):
+        for rt, prec in (
+            ("onnx", "int8"),
+            ("openvino", "fp32"),
+            ("openvino", "bf16"),
+            ("openvino", "int8"),
+        ):
+            out.append(Spec(arch, False, rt, prec))
+    seen: dict[str, Spec] = {}
+    for sp in out:
+        seen.setdefault(sp.name, sp)
+    return list(seen.values())
+
+
+SPECS = {sp.name: sp for sp in _specs()}
+EVALUATORS = tuple(SPECS)
+BF16 = "_bf16"  # suffix: the same evaluator in bf16 (torch autocast, OpenVINO's hint)
 
 
 def latency_stats(times_s: list[float] | np.ndarray) -> dict[str, float]:
@@ -158,7 +196,8 @@ def _params(model: Any) -> int:
 
 
 class _GateFallback:
-    """YOLO segmenter that falls back to the current frame's true mask when it finds nothing."""
+    """YOLO segmenter that falls back to the current frame's true mask when it finds nothing
+    (``gt``: the frame's, or the window's crop of it)."""
 
     def __init__(self, segmenter: Any) -> None:
         self.segmenter, self.gt, self.fallbacks = segmenter, None, 0
@@ -169,8 +208,22 @@ class _GateFallback:
         seg = self.segmenter(rgb)
         if seg is None or not seg.mask.any():
             self.fallbacks += 1
-            return Segmentation(self.gt, 0.0, np.zeros((0, 2)))
+            gt = self.gt if self.gt.shape == rgb.shape[:2] else self.crop(self.gt)
+            return Segmentation(gt, 0.0, np.zeros((0, 2)))
         return seg
+
+    crop: Callable[[np.ndarray], np.ndarray] = staticmethod(lambda gt: gt)
+
+
+class _Fallbacks:
+    """The fallback counts of a windowed segmenter's two networks, as one."""
+
+    def __init__(self, *parts: _GateFallback) -> None:
+        self.parts = parts
+
+    @property
+    def fallbacks(self) -> int:
+        return sum(p.fallbacks for p in self.parts)
 
 
 def _teacher(name: str, ctx: Mapping[str, Any], device: str) -> Evaluator:
@@ -178,9 +231,10 @@ def _teacher(name: str, ctx: Mapping[str, Any], device: str) -> Evaluator:
     from nser.perception import build_perception
     from nser.perception.base import Observation
 
+    spec = SPECS[name]
     w, intr = ctx["weights"], ctx["intr"]
     law_args = (intr, ctx["goal"], ctx["controller"], ctx["altitude"], ctx["gimbal_deg"])
-    if name == "teacher_oracle":
+    if spec.base == "teacher_oracle":
         ctrl = TeacherController(build_perception({"name": "oracle"}, intr), *law_args)
 
         def step(f: BenchFrame) -> np.ndarray:
@@ -188,42 +242,61 @@ def _teacher(name: str, ctx: Mapping[str, Any], device: str) -> Evaluator:
 
         return Evaluator(name, step, 0, 0.0, {"perception": "twin ground truth (oracle)"})
 
-    from nser.core.precision import inference_autocast
     from nser.models.splitter import SplitterModule
-    from nser.perception.learned import LearnedPerception
+    from nser.perception.learned import LearnedPerception, build_segmenter
     from nser.perception.splitter import SplitterPredictor
-    from nser.perception.yolo import YoloSegmenter
+    from nser.perception.window import mask_box, window_for
+    from nser.perception.yolo import build_yolo, letterbox_hw
 
-    mode = "full" if name.removesuffix(BF16) == "teacher_full" else "roi"
-    yolo_dev = "cpu" if device == "cpu" else "0"
+    mode = "full" if spec.base == "teacher_full" else "roi"
     imgsz = int(w.get("yolo_imgsz", 640))
-    seg = _GateFallback(YoloSegmenter(w.get("yolo"), imgsz=imgsz, device=yolo_dev))
+    w_imgsz = int(w.get("window_imgsz") or imgsz // 2)
+    seg_cfg = {
+        "imgsz": imgsz,
+        "device": "cpu" if device == "cpu" else "0",
+        "runtime": spec.runtime,
+        "precision": spec.precision,
+        "window": {"enabled": spec.window, "imgsz": w_imgsz},
+    }
+    raw = build_segmenter(w.get("yolo"), seg_cfg, intr)
+    if spec.window:
+        raw.search, raw.track = _GateFallback(raw.search), _GateFallback(raw.track)
+        fallback: Any = _Fallbacks(raw.search, raw.track)
+        seg = raw
+    else:
+        seg = fallback = _GateFallback(raw)
     if w.get("splitter"):
         sp = SplitterPredictor(w["splitter"], device=device, mode=mode)
     else:
         sp = SplitterPredictor.from_module(SplitterModule(input_mode=mode), device, mode)
     if mode == "full":
         sp.full_size = None  # the paper's path: the splitter on the whole frame, at its resolution
+    h, wd = intr.height, intr.width
+    sp.set_runtime(spec.runtime, spec.precision, (h, wd))
     perception = LearnedPerception(seg, sp, intr.width)
     ctrl = TeacherController(perception, *law_args)
 
-    precision = "bf16" if name.endswith(BF16) else "fp32"
-
     def step(f: BenchFrame) -> np.ndarray:
-        seg.gt = f.part > 0
-        with inference_autocast(precision, device):
-            return ctrl(Observation(0.0, f.rgb)).pcmd
+        gt = f.part > 0
+        if spec.window:
+            # tracking: the last detection is this frame's car (at 15 Hz it moves a few pixels);
+            # the untrained fallback then crops the true mask to the same window
+            raw.box = mask_box(gt)
+            win = window_for(raw.box, gt.shape, raw.side, raw.margin)
+            raw.search.gt = raw.track.gt = gt
+            raw.track.crop = (lambda m, win=win: win.crop(m)) if win else (lambda m: m)
+        else:
+            seg.gt = gt
+        return ctrl(Observation(0.0, f.rgb)).pcmd
 
-    yolo_net = seg.segmenter.model.model
-    h, wd = intr.height, intr.width
-    s = imgsz / max(h, wd)
-    yolo_shape = (1, 3, math.ceil(h * s / 32) * 32, math.ceil(wd * s / 32) * 32)
+    yolo_net = build_yolo(w.get("yolo")).model  # torch's graph (the FLOPs of every runtime)
+    yolo_hw = letterbox_hw((h, wd), imgsz)
     sp_side = (sp.roi_size, sp.roi_size) if sp.mode == "roi" else (sp.full_size or (h, wd))
-    gf_yolo = _count(yolo_net, yolo_shape)
+    gf_yolo = _count(yolo_net, (1, 3, *yolo_hw))
     gf_split = _count(sp.module.net, (1, 4, *sp_side))
     info = {
         "yolo": str(w.get("yolo") or "untrained yolo11n-seg.yaml (timing only)"),
-        "yolo_input": list(yolo_shape[2:]),
+        "yolo_input": list(yolo_hw),
         "yolo_params": _params(yolo_net),
         "yolo_gflops": gf_yolo,
         "splitter": str(w.get("splitter") or "untrained MaskSplitter (timing only)"),
@@ -231,18 +304,29 @@ def _teacher(name: str, ctx: Mapping[str, Any], device: str) -> Evaluator:
         "splitter_input": list(sp_side),
         "splitter_params": _params(sp.module.net),
         "splitter_gflops": gf_split,
-        "precision": precision,
-        "_fallback": seg,
+        "runtime": spec.runtime,
+        "precision": spec.precision,
+        "_fallback": fallback,
     }
+    gflops = gf_yolo + gf_split
+    if spec.window:
+        gf_win = _count(yolo_net, (1, 3, w_imgsz, w_imgsz))
+        info.update(
+            yolo_window_input=[w_imgsz, w_imgsz],
+            yolo_window_side_px=raw.side,
+            yolo_window_gflops=gf_win,
+            _window=raw,
+        )
+        gflops = gf_win + gf_split  # the tracked frame's cost
     params = info["yolo_params"] + info["splitter_params"]
-    return Evaluator(name, step, params, round(gf_yolo + gf_split, 3), info)
+    return Evaluator(name, step, params, round(gflops, 3), info)
 
 
 def _student(name: str, ctx: Mapping[str, Any], device: str, out: Path) -> Evaluator:
     from nser.flight.student_controller import load_student
     from nser.models.student import INPUT_SIZE, StudentModule
 
-    arch = "student_fast" if name.startswith("student_fast") else "student"
+    arch = SPECS[name].base
     ckpt = ctx["weights"].get(arch)
     module = load_student(ckpt) if ckpt else StudentModule(arch=arch, bounds="sim")
     if module.hparams.arch != arch:
@@ -252,16 +336,32 @@ def _student(name: str, ctx: Mapping[str, Any], device: str, out: Path) -> Evalu
     size = int(module.hparams.get("image_size", INPUT_SIZE))
     info = {"weights": str(ckpt or f"untrained {arch} (timing only)"), "input": [size, size]}
     params, gflops = _params(module.net), _count(module.net, (1, 3, size, size))
-    if name.endswith("_onnx"):
-        from nser.deploy.onnx import OnnxStudent, export_student_onnx
+    spec = SPECS[name]
+    if spec.runtime != "torch":
+        from nser.deploy.onnx import OnnxStudent, export_student_onnx, quantize_student_int8
 
         path = export_student_onnx(module, out / f"{arch}.onnx")
-        runner = OnnxStudent(path, threads=ctx.get("threads"))
+        if spec.precision == "int8":
+            frames = calibration_frames(
+                ctx["sim"],
+                ctx["camera"],
+                ctx["altitude"],
+                ctx["gimbal_deg"],
+                ctx["quality"],
+                n=int(ctx.get("calibration_frames", 64)),
+            )
+            path = quantize_student_int8(path, out / f"{arch}.int8.onnx", frames)
+            info["calibration_frames"] = len(frames)
+        runner = OnnxStudent(path, ctx.get("threads"), spec.runtime, spec.precision)
         info["onnx"] = str(path)
-        info["runtime"] = "onnxruntime CPUExecutionProvider"
+        info["runtime"] = {
+            "onnx": "onnxruntime CPUExecutionProvider",
+            "openvino": "OpenVINO CPU",
+        }[spec.runtime] + f" ({spec.precision})"
+        info["precision"] = spec.precision
     else:
         runner = module.to(device).eval()
-        precision = runner.set_inference_precision("bf16" if name.endswith(BF16) else "fp32")
+        precision = runner.set_inference_precision(spec.precision)
         layout = ", channels-last" if precision == "bf16" else ""
         info["runtime"] = f"torch eager ({device}, {precision}{layout})"
         info["precision"] = precision
@@ -309,6 +409,8 @@ def time_evaluator(
             ev.step(f)
     fallback = ev.info.pop("_fallback", None)
     fallbacks_before = fallback.fallbacks if fallback else 0
+    window = ev.info.pop("_window", None)
+    hits_before = window.hits if window else 0
     times: list[float] = []
     commands = []
     for _ in range(trials):
@@ -334,6 +436,8 @@ def time_evaluator(
     if fallback is not None:
         res["mask_fallbacks"] = fallback.fallbacks - fallbacks_before
         res["frames_timed"] = len(times)
+    if window is not None:  # frames served by the window (the others searched the full frame)
+        res["window_hits"] = window.hits - hits_before
     return res
 
 
@@ -361,8 +465,10 @@ def devices_to_run(requested: list[str]) -> tuple[list[str], dict[str, str]]:
 
 
 def runs_on(name: str, device: str) -> bool:
-    """The oracle and onnxruntime (CPU provider) evaluators run on the CPU only."""
-    return device == "cpu" or not (name == "teacher_oracle" or name.endswith("_onnx"))
+    """The oracle and the CPU runtimes' evaluators (onnxruntime's CPU provider, OpenVINO's CPU
+    device) run on the CPU only."""
+    spec = SPECS[name]
+    return device == "cpu" or not (spec.base == "teacher_oracle" or spec.runtime != "torch")
 
 
 def speedups(results: Mapping[str, Mapping[str, Any]]) -> dict[str, float]:
@@ -381,3 +487,157 @@ def speedups(results: Mapping[str, Mapping[str, Any]]) -> dict[str, float]:
 
 def cpu_threads() -> int:
     return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+
+
+THROUGHPUT = ("oracle", "learned", "student")  # closed-loop controllers of the throughput rows
+
+
+def _untrained_files(out: Path) -> dict[str, str]:
+    """Untrained YOLO / splitter / student files (timing only), so that the flights' configs
+    load them like trained ones."""
+    import lightning as L
+    import torch
+
+    from nser.models.splitter import SplitterModule
+    from nser.models.student import StudentModule
+    from nser.perception.yolo import build_yolo
+
+    out.mkdir(parents=True, exist_ok=True)
+    files = {"yolo": out / "untrained_yolo.pt"}
+    build_yolo(None).save(str(files["yolo"]))
+    for key, module in (
+        ("splitter", SplitterModule(input_mode="roi")),
+        ("student", StudentModule(arch="student", bounds="sim")),
+    ):
+        files[key] = out / f"untrained_{key}.ckpt"
+        torch.save(
+            {
+                "state_dict": module.state_dict(),
+                "hyper_parameters": dict(module.hparams),
+                "pytorch-lightning_version": L.__version__,
+            },
+            files[key],
+        )
+    return {k: str(v) for k, v in files.items()}
+
+
+def flight_config(kind: str, base: Mapping[str, Any], tp: Mapping[str, Any], out: Path) -> dict:
+    """The flight job config of a throughput row: the oracle teacher, the learned teacher
+    (``perception=learned`` with ``tp.perception`` on top) or the student (``controller=student``
+    with ``tp.student`` on top); files not given in ``tp.weights`` are untrained ones."""
+    import copy
+
+    from omegaconf import OmegaConf
+
+    from nser.core.paths import CONF_DIR
+
+    check_choice("benchmark.throughput.controllers[]", kind, THROUGHPUT)
+    cfg = copy.deepcopy(dict(base))
+    cfg["flight"] = copy.deepcopy(dict(cfg["flight"]))
+    cfg["flight"]["termination"] = {
+        **cfg["flight"]["termination"],
+        "timeout_s": float(tp["timeout_s"]),
+    }
+    w = {k: v for k, v in dict(tp.get("weights") or {}).items() if v}
+    need = {"oracle": (), "learned": ("yolo", "splitter"), "student": ("student",)}[kind]
+    cfg["_weights"] = "trained" if all(k in w for k in need) else "untrained (timing only)"
+    if any(k not in w for k in need):
+        w = {**_untrained_files(out), **w}
+
+    def group(name: str, extra: Mapping[str, Any]) -> dict:
+        c = OmegaConf.load(Path(CONF_DIR) / name)
+        c.merge_with(extra)
+        return OmegaConf.to_container(c, resolve=True)
+
+    if kind == "oracle":
+        cfg["perception"] = {"name": "oracle", "min_car_pixels": 60}
+    elif kind == "learned":
+        extra = {"yolo_weights": w["yolo"], "splitter_checkpoint": w["splitter"]}
+        cfg["perception"] = group(
+            "perception/learned.yaml", {**extra, **(tp.get("perception") or {})}
+        )
+    else:
+        cfg["controller"] = group(
+            "controller/student.yaml", {"checkpoint": w["student"], **(tp.get("student") or {})}
+        )
+    return cfg
+
+
+def _oracle_goal(cfg: Mapping[str, Any], path: Path) -> Path:
+    """The goal features the twin's exact part map gives at the goal pose, as a goal file."""
+    from nser.flight.backends import TwinBackend
+    from nser.flight.goal import capture_goal, save_goal
+    from nser.perception import build_perception
+
+    twin = TwinBackend(cfg["sim"], cfg["camera"], cfg["drone"])
+    try:
+        oracle = build_perception({"name": "oracle"}, twin.intr)
+        points = capture_goal(twin, oracle, float(cfg["flight"]["gimbal_deg"]))
+        return save_goal(path, points, twin.intr, source="oracle (untrained YOLO)")
+    finally:
+        twin.close()
+
+
+def time_flights(kind: str, base: Mapping[str, Any], tp: Mapping[str, Any], out: str) -> dict:
+    """Closed-loop throughput of one controller: ``tp.flights`` twin flights (the start poses in
+    turn, each at most ``tp.timeout_s`` simulated seconds); flights per wall-clock minute,
+    simulated seconds per wall second and wall ms per processed frame (the session's build,
+    which loads the networks, is not counted)."""
+    import torch
+
+    from nser.flight.loop import fly
+    from nser.flight.session import build_session
+    from nser.sim.poses import POSE_NAMES
+
+    work = Path(out) / f"throughput_{kind}"
+    cfg = flight_config(kind, base, tp, work)
+    if kind == "learned" and cfg["_weights"] != "trained":
+        # an untrained YOLO finds no car at the goal either: the goal features from the twin
+        cfg["goal"] = {"file": str(_oracle_goal(cfg, work / "goal.json"))}
+    torch.set_num_threads(int(tp.get("threads") or cpu_threads()))
+    session = build_session(cfg)
+    statuses: dict[str, int] = {}
+    wall = sim = 0.0
+    frames = 0
+    try:
+        for i in range(int(tp["flights"])):
+            t0 = time.perf_counter()
+            res = fly(
+                session.backend,
+                session.controller,
+                session.goal,
+                cfg["flight"],
+                POSE_NAMES[i % len(POSE_NAMES)],
+                i,
+                monitor=session.monitor,
+            )
+            wall += time.perf_counter() - t0
+            statuses[res.status] = statuses.get(res.status, 0) + 1
+            frames += len(res.rows)
+            if res.rows:
+                sim += (
+                    float(res.rows[-1]["t"])
+                    - float(res.rows[0]["t"])
+                    + float(cfg["flight"]["frame_period_s"])
+                )
+    finally:
+        session.backend.close()
+    n = int(tp["flights"])
+    return {
+        "flights": n,
+        "wall_s": round(wall, 2),
+        "sim_s": round(sim, 2),
+        "frames": frames,
+        "flights_per_min": round(60.0 * n / wall, 2) if wall else 0.0,
+        "sim_s_per_wall_s": round(sim / wall, 2) if wall else 0.0,
+        "wall_ms_per_frame": round(1000.0 * wall / max(frames, 1), 2),
+        "statuses": statuses,
+        "timeout_s": float(tp["timeout_s"]),
+        "perception": str(cfg["perception"]["name"]) if kind != "student" else None,
+        "runtime": {
+            "learned": cfg["perception"].get("runtime"),
+            "student": cfg["controller"].get("runtime"),
+        }.get(kind),
+        "weights": None if kind == "oracle" else cfg.get("_weights"),
+        "torch_threads": torch.get_num_threads(),
+    }

@@ -62,3 +62,28 @@ PAPER_TABLE3_NOTE = (
     "no intervals; ours counts a success only for an arrival (goal rule and final error within "
     "the hard rule's 40 px)."
 )
+
+# Table 4 of the paper (per-frame latency, 640 × 360 real frames, 30 trials), our evaluator
+# names as keys. The paper does not name its device (its setup is "a standard laptop"; the
+# figures are read as GPU ones): compare ratios, not absolute times, with a CPU.
+PAPER_TEACHER = "teacher_full"  # the benchmark evaluator that is the paper's teacher path
+PAPER_TABLE4: dict[str, dict[str, float | str]] = {
+    "teacher_full": {
+        "label": "NSER IBVS",
+        "avg_ms": 20.69,
+        "std_ms": 7.63,
+        "median_ms": 24.56,
+        "min_ms": 6.45,
+        "max_ms": 82.55,
+        "fps": 48.30,
+    },
+    "student": {
+        "label": "Student",
+        "avg_ms": 1.85,
+        "std_ms": 0.93,
+        "median_ms": 1.84,
+        "min_ms": 1.79,
+        "max_ms": 235.64,
+        "fps": 540.8,
+    },
+}

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 
-from nser.report.paper import PAPER_TABLE3_NOTE, PAPER_TABLE3_SIM
+from nser.report.paper import PAPER_TABLE3_NOTE, PAPER_TABLE3_SIM, PAPER_TABLE4, PAPER_TEACHER
 
 
 def _f(x, nd: int = 3) -> str:
@@ -122,16 +122,29 @@ def status_table(docs: Sequence[Mapping], labels: Sequence[str] | None = None) -
 
 
 def table4(doc: Mapping) -> str:
-    """Per-frame latency per evaluator (paper Table 4 layout) from a ``benchmark.json``."""
+    """Per-frame latency per evaluator (paper Table 4 layout) from a ``benchmark.json``: the
+    paper's own rows first, then ours with their speed-up over the paper's teacher path
+    measured here (same device), then the closed-loop throughput when measured."""
     lines = [
-        "| Evaluator | Device | Params | GFLOPs | Avg (ms) | Std | Median | Min | Max | FPS | Peak RSS (MB) |",
-        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+        "| Evaluator | Device | Params | GFLOPs | Avg (ms) | Std | Median | Min | Max | FPS "
+        "| × teacher_full | Peak RSS (MB) |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
-    for name, r in doc["evaluators"].items():
+    for key, p in PAPER_TABLE4.items():
         lines.append(
-            f"| {name.split('@')[0]} | {r.get('device', '')} | {r['params']:,} | {r['gflops']:.2f} "
+            f"| paper: {p['label']} (≙ {key}) | not stated | | | {p['avg_ms']:.2f} "
+            f"| {p['std_ms']:.2f} | {p['median_ms']:.2f} | {p['min_ms']:.2f} | {p['max_ms']:.2f} "
+            f"| {p['fps']:.1f} | {PAPER_TABLE4['teacher_full']['avg_ms'] / p['avg_ms']:.1f}× | |"
+        )
+    results = doc["evaluators"]
+    for name, r in results.items():
+        base, _, dev = name.partition("@")
+        ref = results.get(PAPER_TEACHER + (f"@{dev}" if dev else ""))
+        ratio = f"{ref['avg_ms'] / r['avg_ms']:.1f}×" if ref else "–"
+        lines.append(
+            f"| {base} | {r.get('device', '')} | {r['params']:,} | {r['gflops']:.2f} "
             f"| {r['avg_ms']:.1f} | {r['std_ms']:.1f} | {r['median_ms']:.1f} | {r['min_ms']:.1f} "
-            f"| {r['max_ms']:.1f} | {r['fps']:.1f} | {r.get('peak_rss_mb', '–')} |"
+            f"| {r['max_ms']:.1f} | {r['fps']:.1f} | {ratio} | {r.get('peak_rss_mb', '–')} |"
         )
     for device, sp in (doc.get("speedups") or {}).items():
         by_ref: dict[str, list[str]] = {}
@@ -141,4 +154,28 @@ def table4(doc: Mapping) -> str:
         for ref, parts in by_ref.items():
             what = "the paper's teacher path" + (" in bf16" if ref.endswith("_bf16") else "")
             lines.append(f"\nSpeed-up over {what} ({ref}) on {device}: {', '.join(parts)}.")
+    lines.append(
+        "\nPaper rows: the paper's Table 4 (real 640 × 360 frames, 30 trials; its device is not "
+        "stated). Ours: the same protocol on twin frames."
+    )
+    if doc.get("throughput"):
+        lines.append("\n" + throughput_table(doc["throughput"]))
+    return "\n".join(lines) + "\n"
+
+
+def throughput_table(rows: Mapping[str, Mapping]) -> str:
+    """Closed-loop evaluation throughput per controller (twin flights, this machine)."""
+    lines = [
+        "| Closed loop | Flights | Flights / min | Sim s / wall s | Wall ms / frame | Statuses |",
+        "| --- | --- | --- | --- | --- | --- |",
+    ]
+    for name, r in rows.items():
+        if "skipped" in r:
+            lines.append(f"| {name} | – | – | – | – | skipped: {r['skipped']} |")
+            continue
+        st = ", ".join(f"{k} {v}" for k, v in sorted(r["statuses"].items()))
+        lines.append(
+            f"| {name} | {r['flights']} | {r['flights_per_min']:.2f} | {r['sim_s_per_wall_s']:.2f} "
+            f"| {r['wall_ms_per_frame']:.1f} | {st} |"
+        )
     return "\n".join(lines) + "\n"
