@@ -270,7 +270,10 @@ def write_report(
         "total_min": sum(r["minutes"] for r in records),
         "run_min": run_min,
     }
-    text, _ = build_markdown(outputs, records, meta, OmegaConf.to_yaml(cfg.pipeline), out)
+    planned = [(s.name, s.what) for s in st.STAGES]
+    text, _ = build_markdown(
+        outputs, records, meta, OmegaConf.to_yaml(cfg.pipeline), out, planned=planned
+    )
     md, page = out / f"report{suffix}.md", out / f"report{suffix}.html"
     atomic_write_text(md, text)
     atomic_write_text(page, to_html(text, f"nser report — {meta['name']}{suffix}", out))

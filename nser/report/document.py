@@ -1,8 +1,11 @@
 """The pipeline's report: one markdown page and one self-contained HTML page (images inline).
 
-Sections: the stages (status, time, folder), perception quality, paper Table 3 (teacher vs
-student per pose, with 95 % intervals, then beside the paper's own rows), the shifted domain (zero-shot vs fine-tuned), paper Table 4 (latencies), the
-command-bounds table (paper Table 1 of the labels), the plots, and the configuration.
+It opens with the headline (success, error and IoU of the teacher and the student beside the
+paper's Table 3, and the student's speed-up beside the paper's), then the trajectory and
+evolution plots, then the long tables: perception quality, paper Table 3 per pose (with 95 %
+intervals, then beside the paper's own rows), the shifted domain (zero-shot vs fine-tuned), paper
+Table 4 (latencies), the command bounds (paper Table 1 of the labels), the stages (status, time,
+folder; those not run marked so) and the configuration.
 """
 
 from __future__ import annotations
@@ -16,7 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from nser.core.io import read_json
-from nser.report.tables import rate_ci, status_table, table3, table3_vs_paper, table4, value_ci
+from nser.report import tables
 
 
 def _fmt(x: Any, nd: int = 3) -> str:
@@ -116,14 +119,102 @@ def _heldout(outputs: Mapping[str, Mapping[str, Any]], report_dir: Path, images:
     return md
 
 
+def _why_missing(stage: str, outputs: Mapping, status: Mapping[str, str]) -> str | None:
+    """Why a stage has no results: its record's status (failed, skipped) or "not run"."""
+    if outputs.get(stage):
+        return None
+    return status.get(stage) if status.get(stage) in ("failed", "skipped") else "not run"
+
+
+def _headline(outputs: Mapping, status: Mapping[str, str]) -> list[str]:
+    rows: list[tuple[str, str, Any]] = []
+    for stage, label in TWIN_EVALS:
+        role = "student" if stage == "eval_student" else "teacher"
+        why = _why_missing(stage, outputs, status)
+        doc = None if why else _read(Path(outputs[stage]["dir"]), "metrics.json")
+        rows.append((label, role, doc or f"{why or 'no metrics.json'} (stage `{stage}`)"))
+    b = outputs.get("benchmark")
+    bench = _read(Path(b["dir"]), "benchmark.json") if b else None
+    return [
+        "## Headline",
+        "",
+        "The twin's 8-pose suites (mean over the poses; brackets: 95 % intervals) beside the "
+        "paper's Table 3 (simulation); the definitions are under the per-pose tables below.",
+        "",
+        tables.headline(rows),
+        tables.speedup_line(bench or _why_missing("benchmark", outputs, status) or "no file"),
+    ]
+
+
+def _plots(outputs: Mapping, report_dir: Path, images: list[Path]) -> list[str]:
+    """The goal view, then each evaluation's trajectories beside its evolution."""
+    md: list[str] = []
+    for stage, label in (("goal", "Goal view"), *EVAL_STAGES):
+        o = outputs.get(stage)
+        if not o:
+            continue
+        names = ("goal.png",) if stage == "goal" else ("trajectories.png", "evolution.png")
+        files = [Path(o["dir"]) / n for n in names if (Path(o["dir"]) / n).is_file()]
+        if files:
+            md += [f"### {label} (`{stage}`)", ""]
+            md += [
+                " ".join(f"![{stage} {f.stem}]({os.path.relpath(f, report_dir)})" for f in files)
+            ]
+            md.append("")
+            images += files
+    return ["", "## Trajectories and evolution", "", *md] if md else []
+
+
+def _folder(d: str, report_dir: Path) -> str:
+    if not d:
+        return "–"
+    rel = os.path.relpath(d, report_dir)
+    return f"`{d if rel.startswith('..') else rel}`"
+
+
+def _stages(stages: list[dict[str, Any]], planned: Sequence[tuple[str, str]], report_dir: Path):
+    """Every stage of the pipeline, those that did not run marked "not run"."""
+    done = {s["name"] for s in stages}
+    rows = [
+        *stages,
+        *({"name": n, "status": "not run", "what": w} for n, w in planned if n not in done),
+    ]
+    order = {n: i for i, (n, _) in enumerate(planned)}
+    rows.sort(key=lambda s: order.get(s["name"], len(order)))
+    md = [
+        "",
+        "## Stages",
+        "",
+        "| # | Stage | Status | Time (min) | Folder | What |",
+        "| --- | --- | --- | --- | --- | --- |",
+    ]
+    for i, s in enumerate(rows, 1):
+        minutes = s.get("minutes")
+        status = (
+            s["status"] if s["status"] in ("ran", "cached", "resumed") else f"**{s['status']}**"
+        )
+        md.append(
+            f"| {i} | {s['name']} | {status} | {'–' if minutes is None else f'{minutes:.1f}'} "
+            f"| {_folder(s.get('dir', ''), report_dir)} | {s['what']} |"
+        )
+    return md
+
+
 def build_markdown(
     outputs: Mapping[str, Mapping[str, Any]],
     stages: list[dict[str, Any]],
     meta: Mapping[str, Any],
     config_yaml: str,
     report_dir: Path,
+    planned: Sequence[tuple[str, str]] = (),
 ) -> tuple[str, list[Path]]:
-    """The report text and the images it links (paths relative to ``report_dir``)."""
+    """The report text and the images it links (paths relative to ``report_dir``).
+
+    It opens with the headline (our means and speed-up beside the paper's), then the plots,
+    then the long tables. ``planned``: every stage of the pipeline as (name, what); those
+    without a record in ``stages`` are listed as not run.
+    """
+    status = {s["name"]: s["status"] for s in stages}
     md: list[str] = [f"# nser pipeline report — {meta['name']}", ""]
     md += [
         f"Machine: {meta['machine'].get('cpu')} ({meta['machine'].get('cpu_count')} cores), "
@@ -131,28 +222,32 @@ def build_markdown(
         f"finished {meta['finished']}; total stage time {meta['total_min']:.1f} min "
         f"(this invocation {meta['run_min']:.1f} min).",
         "",
-        "## Stages",
-        "",
-        "| # | Stage | Status | Time (min) | Folder | What |",
-        "| --- | --- | --- | --- | --- | --- |",
+        *_headline(outputs, status),
     ]
-    for i, s in enumerate(stages, 1):
-        md.append(
-            f"| {i} | {s['name']} | {s['status']} | {s['minutes']:.1f} | `{s['dir']}` | {s['what']} |"
-        )
+    images: list[Path] = []
+    md += _plots(outputs, report_dir, images)
     lines = _perception(outputs)
     if lines:
         md += ["", "## Perception and distillation", "", *lines]
-    images: list[Path] = []
     docs, labels = _docs(outputs, TWIN_EVALS)
     if docs:
-        md += ["", "## Closed loop in the twin (paper Table 3 layout)", "", table3(docs, labels)]
-        md += ["Flight statuses:", "", status_table(docs, labels)]
+        md += ["", "## Closed loop in the twin, per pose (paper Table 3 layout)", ""]
+        md += [
+            tables.table3(docs, labels),
+            "Flight statuses:",
+            "",
+            tables.status_table(docs, labels),
+        ]
         paper_rows = [
             (label, "student" if d["controller"] == "student" else "teacher", d)
             for d, label in zip(docs, labels, strict=True)
         ]
-        md += ["", "## Beside the paper's Table 3 (simulation)", "", table3_vs_paper(paper_rows)]
+        md += [
+            "",
+            "## Beside the paper's Table 3 (simulation)",
+            "",
+            tables.table3_vs_paper(paper_rows),
+        ]
     sdocs, slabels = _docs(outputs, SHIFTED_EVALS)
     if sdocs:
         md += [
@@ -162,19 +257,19 @@ def build_markdown(
             "Not real data: the twin with another carpet and lighting, sensor noise, blur, a colour "
             "cast and lens distortion.",
             "",
-            table3(sdocs, slabels),
+            tables.table3(sdocs, slabels),
         ]
         for d, label in zip(sdocs, slabels, strict=True):
             m = d["mean"]
             md.append(
-                f"- {label}: success {rate_ci(m, 'success')}, converged "
-                f"{rate_ci(m, 'converged')}, error {value_ci(m, 'error_px', 1)} px."
+                f"- {label}: success {tables.rate_ci(m, 'success')}, converged "
+                f"{tables.rate_ci(m, 'converged')}, error {tables.value_ci(m, 'error_px', 1)} px."
             )
     md += _heldout(outputs, report_dir, images)
     b = outputs.get("benchmark")
     bench = _read(Path(b["dir"]), "benchmark.json") if b else None
     if bench:
-        md += ["", "## Latency (paper Table 4 protocol)", "", table4(bench)]
+        md += ["", "## Latency (paper Table 4 protocol)", "", tables.table4(bench)]
         md.append(
             f"{bench['trials']} timed passes over {len(bench['frames'])} frames at "
             f"{bench['resolution'][0]}×{bench['resolution'][1]} after {bench['warmup_passes']} "
@@ -184,31 +279,10 @@ def build_markdown(
     if lab and (Path(lab["dir"]) / "bounds.md").is_file():
         md += ["", "## Command bounds of the teacher labels (paper Table 1)", ""]
         md.append((Path(lab["dir"]) / "bounds.md").read_text().strip())
-    plots = []
-    for stage in (
-        "goal",
-        "eval_teacher_oracle",
-        "eval_teacher_learned",
-        "eval_student",
-        "eval_shifted_zero_shot",
-        "eval_shifted_finetuned",
-    ):
-        o = outputs.get(stage)
-        if not o:
-            continue
-        for name in ("goal.png", "trajectories.png", "evolution.png"):
-            f = Path(o["dir"]) / name
-            if f.is_file() and not (stage != "goal" and name == "goal.png"):
-                plots.append((stage, f))
-    if plots:
-        md += ["", "## Plots", ""]
-        for stage, f in plots:
-            rel = os.path.relpath(f, report_dir)
-            md += [f"### {stage}: {f.stem}", "", f"![{stage} {f.stem}]({rel})", ""]
-            images.append(f)
+    md += _stages(stages, planned, report_dir)
     md += ["", "## Configuration", "", "```yaml", config_yaml.strip(), "```", ""]
     md += ["Stage commands:", "", "```bash"]
-    md += [s["command"] for s in stages]
+    md += [s["command"] for s in stages if s.get("command")]
     md += ["```", ""]
     return "\n".join(md) + "\n", images
 
@@ -230,10 +304,17 @@ def to_html(markdown_text: str, title: str, base_dir: Path) -> str:
         return f'<img alt="{m.group(1)}" src="data:image/png;base64,{data}" />'
 
     body = _IMG.sub(inline, body)
+    # a wide table scrolls in its own box instead of widening the page
+    body = body.replace("<table>", '<div class="wide"><table>').replace(
+        "</table>", "</table></div>"
+    )
     style = (
-        "body{font-family:sans-serif;max-width:1100px;margin:2em auto;padding:0 1em}"
-        "table{border-collapse:collapse;margin:1em 0}td,th{border:1px solid #ccc;padding:3px 8px}"
-        "img{max-width:100%}code,pre{background:#f4f4f4}pre{padding:1em;overflow:auto}"
+        "body{font-family:sans-serif;max-width:1200px;margin:2em auto;padding:0 1em}"
+        ".wide{overflow-x:auto}table{border-collapse:collapse;margin:1em 0}"
+        "td,th{border:1px solid #ccc;padding:3px 8px}tr:nth-child(even){background:#fafafa}"
+        "td code{word-break:break-all}code,pre{background:#f4f4f4}pre{padding:1em;overflow:auto}"
+        # an evaluation's two plots side by side; a lone image (the goal view) at full width
+        "img{max-width:100%;vertical-align:top}p>img{max-width:49%}p>img:only-child{max-width:100%}"
     )
     return (
         f"<!doctype html><html><head><meta charset='utf-8'><title>{html.escape(title)}</title>"

@@ -50,6 +50,10 @@ PAPER_TABLE3_SIM: dict[str, dict[str, dict[str, float]]] = {
     ),
 }
 
+# Table 4 of the paper: the student is this many times faster than its teacher path (YOLO11n-seg,
+# the mask splitter on the whole frame, IBVS) on the paper's GPU
+PAPER_STUDENT_SPEEDUP = 11.0
+
 PAPER_TABLE3_NOTE = (
     "Which definitions match the paper's: the error norm is the same (L2 norm of the 8 pixel "
     "differences of the 4 ordered corners, mean over the last 3 s before landing; equal in "

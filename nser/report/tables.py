@@ -1,12 +1,13 @@
 """Markdown tables in the layout of the paper's Table 3 (per start pose: flight distance / time,
 final error norm, IoU) with arrival, convergence and termination rates and 95 % intervals
-added; the paper's own Table 3 rows beside ours; Table 4 (latencies)."""
+added; the paper's own Table 3 rows beside ours; Table 4 (latencies); the headline (the means
+and the student's speed-up beside the paper's)."""
 
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 
-from nser.report.paper import PAPER_TABLE3_NOTE, PAPER_TABLE3_SIM
+from nser.report.paper import PAPER_STUDENT_SPEEDUP, PAPER_TABLE3_NOTE, PAPER_TABLE3_SIM
 
 
 def _f(x, nd: int = 3) -> str:
@@ -142,3 +143,54 @@ def table4(doc: Mapping) -> str:
             what = "the paper's teacher path" + (" in bf16" if ref.endswith("_bf16") else "")
             lines.append(f"\nSpeed-up over {what} ({ref}) on {device}: {', '.join(parts)}.")
     return "\n".join(lines) + "\n"
+
+
+def headline(rows: Sequence[tuple[str, str, Mapping | str]]) -> str:
+    """Success, error and IoU of each evaluation (its mean over the poses) under the paper's row
+    of the same role, so the figures that matter are read side by side.
+
+    ``rows``: (label, paper role ``"teacher"`` | ``"student"``, ``metrics.json`` or, for an
+    evaluation without results, why: ``"not run"``, ``"failed"``…); the paper's row of a role
+    comes once, before ours.
+    """
+    lines = [
+        "| Method | Success (arrived) | Norm error (px) ↓ | IoU box ↑ (paper's IoU) | IoU quad ↑ "
+        "| Runs |",
+        "| --- | --- | --- | --- | --- | --- |",
+    ]
+    for role in dict.fromkeys(role for _, role, _ in rows):
+        p = PAPER_TABLE3_SIM[role]["mean"]
+        lines.append(
+            f"| paper: {role} (sim) | not reported | {p['error_px']:.1f} | {p['iou']:.3f} | – | – |"
+        )
+        for label, r, d in rows:
+            if r != role:
+                continue
+            if isinstance(d, str):
+                lines.append(f"| ours: {label} | **{d}** | – | – | – | – |")
+                continue
+            m = d["mean"]
+            lines.append(
+                f"| ours: {label} | {rate_ci(m, 'success')} | {value_ci(m, 'error_px', 1)} "
+                f"| {value_ci(m, 'iou_bbox')} | {value_ci(m, 'iou')} | {m['runs']} |"
+            )
+    return "\n".join(lines) + "\n"
+
+
+def speedup_line(bench: Mapping | str) -> str:
+    """The student's speed-up over the paper's teacher path beside the paper's; ``bench`` is a
+    ``benchmark.json`` or why there is none (``"not run"``…)."""
+    paper = f"paper: {PAPER_STUDENT_SPEEDUP:.0f}× (its GPU)"
+    what = "**Speed-up** of the student over the paper's teacher path (YOLO + splitter + IBVS)"
+    if isinstance(bench, str):
+        return f"{what}: ours **{bench}** (stage `benchmark`); {paper}."
+    parts = []
+    for device, sp in (bench.get("speedups") or {}).items():
+        fp32 = sp.get("student_vs_teacher_full")
+        bf16 = sp.get("student_bf16_vs_teacher_full_bf16")
+        if fp32 is not None:
+            parts.append(f"**{fp32:.1f}×** on {device} (fp32)")
+        if bf16 is not None:
+            parts.append(f"{bf16:.1f}× on {device} (bf16 against the teacher in bf16)")
+    ours = ", ".join(parts) or "– (no student and teacher_full rows in benchmark.json)"
+    return f"{what}, same device: ours {ours}; {paper}."
