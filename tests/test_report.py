@@ -116,3 +116,5 @@ def test_report_opens_with_the_headline_then_plots_then_tables(tmp_path) -> None
     assert page.count("data:image/png;base64,") == 2
     assert page.count('<div class="wide"><table>') == page.count("<table>") > 0
     assert page.index("Headline") < page.index("data:image/png")
+    # a cell breaks between a figure and its interval, not inside it
+    assert "[51,&nbsp;100]" in page and "100&nbsp;% (4/4)" in page and "not&nbsp;run" in page

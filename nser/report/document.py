@@ -288,6 +288,8 @@ def build_markdown(
 
 
 _IMG = re.compile(r'<img alt="([^"]*)" src="([^"]+)"\s*/?>')
+_INTERVAL = re.compile(r"\[(-?[\d.]+), (-?[\d.]+)\]")
+_PERCENT = re.compile(r"(\d) %")
 
 
 def to_html(markdown_text: str, title: str, base_dir: Path) -> str:
@@ -304,6 +306,14 @@ def to_html(markdown_text: str, title: str, base_dir: Path) -> str:
         return f'<img alt="{m.group(1)}" src="data:image/png;base64,{data}" />'
 
     body = _IMG.sub(inline, body)
+    body = "".join(
+        part
+        if part.startswith("<pre>")
+        else _PERCENT.sub(r"\1&nbsp;%", _INTERVAL.sub(r"[\1,&nbsp;\2]", part)).replace(
+            "not run", "not&nbsp;run"
+        )
+        for part in re.split(r"(<pre>.*?</pre>)", body, flags=re.S)
+    )  # a cell wraps between a figure and its interval, never inside "[lo, hi]", "100 %", "not run"
     # a wide table scrolls in its own box instead of widening the page
     body = body.replace("<table>", '<div class="wide"><table>').replace(
         "</table>", "</table></div>"
