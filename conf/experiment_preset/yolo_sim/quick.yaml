@@ -4,4 +4,4 @@ yolo:
   train_tile: 320        # trained on 320×320 native-resolution tiles: the cost of imgsz=320
   tiles_per_frame: 1     #   one around the car a frame (mosaic mixes in the rest of the room)
   nbs: 16                # an optimiser step every batch (240 tiles: 15 steps an epoch, not 4)
-  epochs: 30             # 36 gave 0.897 / 0.919 refined, 30 0.896 / 0.920 (README)
+  epochs: 30             # 36 epochs measured no better (docs/results.md)
