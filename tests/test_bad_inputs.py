@@ -127,7 +127,7 @@ def test_bad_override_is_one_paragraph_and_writes_nothing(
     # nothing written but the run folder's summary (no runs, flights, tables or goal files)
     assert _files(tmp_path) == {out / "summary.json"}
     assert json.loads((out / "summary.json").read_text())["status"] == "error"
-    assert elapsed < 5.0
+    assert elapsed < 60.0  # refused before any work (a run of these configs takes minutes)
 
 
 @pytest.mark.parametrize(

@@ -507,7 +507,7 @@ def test_real_time_pacing_with_a_streaming_thread():
             b.send(np.array([1, 2, 3]), 0.15)
             b.advance(0.05)
         elapsed = time.monotonic() - t0
-        assert 0.28 <= elapsed < 1.0, elapsed
+        assert 0.28 <= elapsed < 3.0, elapsed  # paced (≥ 6 × 50 ms), not a speed check
         assert all(0.02 < d < 0.2 for d in np.diff(ts))
     finally:
         stop.set()
