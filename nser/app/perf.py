@@ -585,7 +585,7 @@ def time_flights(kind: str, base: Mapping[str, Any], tp: Mapping[str, Any], out:
     which loads the networks, is not counted)."""
     import torch
 
-    from nser.flight.loop import fly
+    from nser.flight.loop import FlightOptions, fly
     from nser.flight.session import build_session
     from nser.sim.poses import POSE_NAMES
 
@@ -609,7 +609,7 @@ def time_flights(kind: str, base: Mapping[str, Any], tp: Mapping[str, Any], out:
                 cfg["flight"],
                 POSE_NAMES[i % len(POSE_NAMES)],
                 i,
-                monitor=session.monitor,
+                FlightOptions(monitor=session.monitor),
             )
             wall += time.perf_counter() - t0
             statuses[res.status] = statuses.get(res.status, 0) + 1

@@ -68,6 +68,9 @@ def letterbox_hw(frame_hw: tuple[int, int], imgsz: int, stride: int = 32) -> tup
     return math.ceil(h * s / stride) * stride, math.ceil(w * s / stride) * stride
 
 
+_OPENVINO_MODELS: list = []  # see YoloSegmenter._warm
+
+
 def exported_yolo(weights: str | None, runtime: str, input_hw: tuple[int, int]) -> Path:
     """YOLO exported by ultralytics for a CPU runtime (``onnx``: a .onnx file; ``openvino``: an
     IR folder), fixed batch 1 and input ``input_hw``, fp32 weights; made once per weights file
@@ -255,6 +258,10 @@ class YoloSegmenter:
             core.compile_model, device_name="CPU", config=config
         )
         backend.ov_compiled_model = backend.compile_model(core.read_model(str(xml)))
+        # Freeing an OpenVINO-backed ultralytics model and then taking a SIGINT (Ctrl-C) crashes
+        # the process (segfault, seen with openvino 2026.5 + ultralytics 8.4): the models live as
+        # long as the process, so a Ctrl-C always reaches the landing code
+        _OPENVINO_MODELS.append(self.model)
 
     def __call__(self, rgb: np.ndarray) -> Segmentation | None:
         bgr = cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR)  # ultralytics treats arrays as BGR
