@@ -14,6 +14,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
+from conftest import ROOT
 from inprocess import run_in_process
 
 from nser.app.schema import RULES, Real, problems, register, validate_config
@@ -262,6 +263,8 @@ def test_every_shipped_configuration_is_valid(tmp_path, monkeypatch):
     # directory, like all data): a fresh checkout has them only after that command
     monkeypatch.chdir(tmp_path)
     write_heldout(tmp_path / "data" / "heldout_scene")
+    # sim=twin_random's training cars ship in the checkout's data/training_cars
+    (tmp_path / "data" / "training_cars").symlink_to(ROOT / "data" / "training_cars")
 
     conf = Path(CONF_DIR)
     combos = [  # every option of every group the flight jobs use, as shipped
