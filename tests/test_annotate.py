@@ -78,7 +78,7 @@ def test_web_page_click_saves_a_part_map(tmp_path):
     ann = Annotator(run)
     server = make_server(ann, "127.0.0.1", 0)  # any free port on loopback
     port = server.server_address[1]
-    t = threading.Thread(target=server.serve_forever, daemon=True)
+    t = threading.Thread(target=server.serve_forever, args=(0.02,), daemon=True)
     t.start()
     try:
         page = urllib.request.urlopen(f"http://127.0.0.1:{port}/", timeout=10).read().decode()

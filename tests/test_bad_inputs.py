@@ -152,6 +152,7 @@ def test_the_two_hangs_are_refused_in_under_a_second(tmp_path, monkeypatch, caps
     assert exc.value.code == 2 and override.split("=")[0] in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_flight_loop_has_a_wall_clock_ceiling(camera_cfg, sim_cfg, drone_cfg):
     """A flight whose sim clock does not reach its timeout still ends (status error)."""
     from conftest import load_conf
@@ -186,10 +187,24 @@ def test_flight_loop_has_a_wall_clock_ceiling(camera_cfg, sim_cfg, drone_cfg):
     ("doc", "needle"),
     [
         ({"points": [["a", 1], [2, 3], [4, 5], [6, 7]], "width": 64, "height": 36}, "4 finite"),
-        ({"points": [[1, 1], [2, 3], [4, 5], [6, 7]], "width": 0, "height": 36}, "positive"),
-        ({"points": [[1, 1], [2, 3], [4, 5], [6, 7]], "width": 64, "height": 64}, "aspect"),
-        ({"points": [[5, 5]] * 4, "width": 64, "height": 36}, "distinct"),
-        ({"points": [[1, 1], [2, 3], [4, 5], [600, 7]], "width": 64, "height": 36}, "outside"),
+        pytest.param(
+            {"points": [[1, 1], [2, 3], [4, 5], [6, 7]], "width": 0, "height": 36},
+            "positive",
+            marks=pytest.mark.slow,
+        ),
+        pytest.param(
+            {"points": [[1, 1], [2, 3], [4, 5], [6, 7]], "width": 64, "height": 64},
+            "aspect",
+            marks=pytest.mark.slow,
+        ),
+        pytest.param(
+            {"points": [[5, 5]] * 4, "width": 64, "height": 36}, "distinct", marks=pytest.mark.slow
+        ),
+        pytest.param(
+            {"points": [[1, 1], [2, 3], [4, 5], [600, 7]], "width": 64, "height": 36},
+            "outside",
+            marks=pytest.mark.slow,
+        ),
         (b"\x89\xff\x00binary", "not valid JSON"),
     ],
 )
@@ -317,7 +332,7 @@ def page(tmp_path):
         if i < 2:  # frame 2 has no mask
             cv2.imwrite(str(run / "masks" / f"{i:06d}.png"), mask)
     server = make_server(Annotator(run), "127.0.0.1", 0)
-    threading.Thread(target=server.serve_forever, daemon=True).start()
+    threading.Thread(target=server.serve_forever, args=(0.02,), daemon=True).start()
     yield run, server.server_address[1]
     server.shutdown()
     server.server_close()

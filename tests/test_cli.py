@@ -400,6 +400,7 @@ def test_optuna_marks_a_failed_trial_failed_and_finishes_the_others(frames, tmp_
     assert status == ["error", "ok"]
 
 
+@pytest.mark.slow
 def test_optuna_max_failure_rate_stops_the_study_with_the_trial_failed(
     frames, tmp_path, monkeypatch
 ):

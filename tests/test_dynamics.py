@@ -236,6 +236,7 @@ def test_suite_latency_pools_the_frames_of_all_flights():
     assert old["frames"] == 0 and math.isnan(old["ctrl_ms_median"])
 
 
+@pytest.mark.slow
 def test_latency_changes_the_flight_and_none_logs_zero_delay():
     base = pd.DataFrame(_flight("flight.termination.timeout_s=3").rows)
     late = pd.DataFrame(
@@ -288,6 +289,7 @@ def test_gym_env_draws_its_drone_per_episode(sim_cfg, camera_cfg, drone_cfg):
         env.close()
 
 
+@pytest.mark.slow
 def test_measured_latency_delays_each_command_by_the_controllers_own_time():
     res = _flight("flight.termination.timeout_s=2", "flight.latency.mode=measured")
     df = pd.DataFrame(res.rows)

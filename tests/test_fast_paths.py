@@ -192,6 +192,7 @@ def _splitter(tmp_path):
     return SplitterPredictor.from_module(SplitterModule(input_mode="roi", roi_size=32), "cpu")
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("runtime", ["onnx", "openvino"])
 def test_splitter_runtimes_match_torch(tmp_path, runtime):
     if runtime == "openvino":

@@ -182,6 +182,7 @@ def _meta(run: Path) -> dict:
     return json.loads((run / "meta.json").read_text())
 
 
+@pytest.mark.slow
 def test_image_folder_becomes_a_run_with_scaled_calibration(outside_data, twin_frames, tmp_path):
     _, twin_intr = twin_frames
     # the outside camera: the twin's focal length ×1.5, principal point shifted by the crop;
@@ -525,6 +526,7 @@ def test_segmenter_and_splitter_give_ordered_keypoints(outside_data):
     )
 
 
+@pytest.mark.slow
 def test_imported_run_goes_through_annotate_label_and_perceval(outside_data, tmp_path):
     """An imported phone folder with labels: annotate splits its masks, label flies the teacher
     on the parts, perceval scores a fake segmenter + splitter with keypoints."""

@@ -876,8 +876,10 @@ def test_a_second_sigterm_while_landing_is_held_until_the_drone_has_landed(job_s
     assert b.safety.state is State.LANDED and b.safety.reason == "interrupted"
 
 
-def test_a_second_ctrl_c_while_landing_retries_the_landing():
-    """A real SIGINT during the first Landing: the landing is sent again and confirmed."""
+def test_a_second_ctrl_c_while_landing_is_held_until_the_landing_is_confirmed():
+    """A real SIGINT during the Landing: it is held, the Landing is confirmed and recorded, then
+    the KeyboardInterrupt goes on (Python raises a signal at the next bytecode, which could be
+    after the confirmation: without holding, the state was sometimes left unfinished)."""
     import signal
 
     clock = VClock()
@@ -891,6 +893,32 @@ def test_a_second_ctrl_c_while_landing_retries_the_landing():
             return out
 
     link = CtrlCOnce(clock)
+    b = make_backend(link, clock)
+    ctrl = ScriptedController(lambda i: ([5, 5, 5], True), fail_at=4, exc=KeyboardInterrupt())
+    for _ in range(20):  # the race it guards against depended on where the signal landed
+        with pytest.raises(KeyboardInterrupt):
+            fly_scripted(b, ctrl)
+        assert link.names()[-2:] == ["hover", "land"] and link.names().count("land") == 1
+        assert b.safety.state is State.LANDED and b.safety.reason == "interrupted"
+        assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+        link = CtrlCOnce(clock)
+        b = make_backend(link, clock)
+        ctrl = ScriptedController(lambda i: ([5, 5, 5], True), fail_at=4, exc=KeyboardInterrupt())
+
+
+def test_a_landing_call_that_raises_keyboardinterrupt_is_sent_again():
+    """An interruption raised by the link itself (not a signal) during the Landing: retried."""
+    clock = VClock()
+
+    class RaisesOnce(ScriptedLink):
+        def land(self, timeout):
+            first = "land" not in self.names()
+            out = super().land(timeout)
+            if first:
+                raise KeyboardInterrupt
+            return out
+
+    link = RaisesOnce(clock)
     b = make_backend(link, clock)
     ctrl = ScriptedController(lambda i: ([5, 5, 5], True), fail_at=4, exc=KeyboardInterrupt())
     with pytest.raises(KeyboardInterrupt):

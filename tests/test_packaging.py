@@ -108,6 +108,7 @@ def test_installed_wheel_runs_a_job_from_an_unrelated_folder(wheel, tmp_path):
     assert s["git_commit"] is None  # an installed wheel is no checkout
 
 
+@pytest.mark.slow
 def test_twin_env_is_registered_and_passes_gymnasiums_checker():
     """``gymnasium.make("nser/Twin-v0")`` builds the twin from the package's default configs
     (a tiny render size) and the environment passes ``check_env``."""

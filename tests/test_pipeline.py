@@ -35,6 +35,7 @@ def test_closure_adds_what_stages_need_in_order():
         stages.closure(["train_yolov8"])
 
 
+@pytest.mark.slow
 def test_stage_hash_is_a_hash_of_the_composed_configuration():
     a = stages.stage_hash("evaluate", ["preset=quick"])
     assert a == stages.stage_hash("evaluate", ["preset=quick"])

@@ -196,6 +196,7 @@ def test_pipeline_leaves_the_heldout_stages_out_without_bpy(monkeypatch):
     assert stages.unavailable(names) == {}
 
 
+@pytest.mark.slow
 def test_heldout_stages_compose_with_the_pipeline_preset():
     from nser.app import stages
 

@@ -55,10 +55,11 @@ def _summary(folder: Path) -> dict:
 # ---- generate ----------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     ("override", "key"),
     [
-        ("camera.width=128", "camera.width"),
+        pytest.param("camera.width=128", "camera.width", marks=pytest.mark.slow),
         ("camera.hfov_deg=60", "camera.hfov_deg"),
         ("sim.carpet.style=shag", "sim.carpet.style"),
         ("drone.max_speed=1.5", "drone.max_speed"),
@@ -123,6 +124,7 @@ def labels(dataset, tmp_path_factory) -> Path:
     return out
 
 
+@pytest.mark.slow
 def test_label_resumes_the_same_configuration(dataset, labels, tmp_path):
     copy = _copy(labels, tmp_path / "labels")
     assert run_in_process("label", copy, *LABEL, f"label.source={dataset}") == 0
@@ -150,6 +152,7 @@ def test_label_refuses_a_folder_of_another_configuration(
     assert (copy / "labels.csv").read_text() == (labels / "labels.csv").read_text()
 
 
+@pytest.mark.slow
 def test_label_refuses_another_source_and_relabels_a_regenerated_run(
     dataset, labels, tmp_path, capsys, caplog
 ):
@@ -212,11 +215,19 @@ def test_evaluate_resumes_and_extends_the_same_configuration(evaluation, tmp_pat
     ("override", "key"),
     [
         ("controller.ibvs.gains.far=[0,0,0]", "controller.ibvs.gains.far"),
-        ("controller.ibvs.gains.near=[0,0,0]", "controller.ibvs.gains.near"),
-        ("camera.width=128", "camera.width"),
-        ("flight.termination.hard_px=10", "flight.termination.hard_px"),
+        pytest.param(
+            "controller.ibvs.gains.near=[0,0,0]",
+            "controller.ibvs.gains.near",
+            marks=pytest.mark.slow,
+        ),
+        pytest.param("camera.width=128", "camera.width", marks=pytest.mark.slow),
+        pytest.param(
+            "flight.termination.hard_px=10", "flight.termination.hard_px", marks=pytest.mark.slow
+        ),
         ("eval.seed=3", "eval.seed"),
-        ("perception.min_car_pixels=100", "perception.min_car_pixels"),
+        pytest.param(
+            "perception.min_car_pixels=100", "perception.min_car_pixels", marks=pytest.mark.slow
+        ),
     ],
 )
 def test_evaluate_refuses_a_folder_of_another_configuration(

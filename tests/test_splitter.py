@@ -25,7 +25,11 @@ from nser.data.splitter_data import (
     SplitterDataset,
     crop_resize,
     paste_back,
+    prepare_input,
+    principal_roi,
     roi_box,
+    unwarp_roi,
+    warp_roi,
 )
 from nser.geometry.obb import PART_BACK, PART_FRONT
 from nser.models import count_parameters
@@ -208,6 +212,40 @@ def test_roi_crop_paste_round_trip(centre, axes, angle):
     assert crop_resize(rgb, box, 96).shape == (96, 96, 3)
 
 
+@pytest.mark.parametrize(
+    "centre, axes, angle",
+    [((320, 170), (30, 12), 20), ((60, 320), (40, 16), -35), ((320, 180), (60, 25), 110)],
+)
+def test_principal_roi_lays_the_car_lengthwise_and_pastes_back(centre, axes, angle):
+    mask = np.zeros((360, 640), np.uint8)
+    cv2.ellipse(mask, centre, axes, angle, 0, 360, 1, -1)
+    mask = mask > 0
+    roi = principal_roi(mask, 96, 0.15)
+    crop = warp_roi(mask, roi, 96, MASK_INTERP)
+    assert crop.shape == (96, 96) and crop.dtype == bool
+    ys, xs = np.nonzero(crop)
+    assert np.ptp(xs) > 2 * np.ptp(ys)  # the long axis is horizontal
+    assert abs(xs.mean() - 47.5) < 2 and abs(ys.mean() - 47.5) < 2
+    assert 0 < xs.min() and xs.max() < 95  # the margin keeps the whole car inside
+    back = unwarp_roi(crop.astype(np.uint8), roi, mask.shape, MASK_INTERP) > 0
+    assert iou(back, mask) > 0.95
+    # float logits go back with the fill outside the ROI
+    lg = unwarp_roi(np.ones((96, 96, 2), np.float32), roi, mask.shape, fill=-5.0)
+    assert lg.shape == (360, 640, 2) and (lg[mask] == 1).all() and lg.min() == -5.0
+
+
+def test_principal_roi_input_keeps_parts_on_their_pixels():
+    rgb, mask, parts = synthetic_frame(np.random.default_rng(3), 90, 120)
+    x, m, p, roi = prepare_input(rgb, mask, "roi", roi_size=48, parts=parts, roi_align="principal")
+    assert x.shape == (48, 48, 3) and m.shape == (48, 48) and roi.shape == (2, 3)
+    assert ((p > 0) == m).mean() > 0.97
+    back = unwarp_roi(p, roi, mask.shape, MASK_INTERP)
+    for part in (PART_FRONT, PART_BACK):
+        assert iou(back == part, parts == part) > 0.85
+    with pytest.raises(ConfigError, match="roi_align"):
+        SplitterDataset([], input_mode="roi", roi_align="diagonal")
+
+
 # --- data -----------------------------------------------------------------------------------
 
 
@@ -311,6 +349,7 @@ def test_training_lowers_the_loss_and_logs_metrics(trained):
     assert float(logged["val/iou_parts"]) > 0.5
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("mode", [None, "full"])
 def test_predictor_partitions_the_mask(trained, mode):
     pred = SplitterPredictor(trained["ckpt"], mode=mode)

@@ -47,6 +47,7 @@ def _raw(student, frames):
     return np.array([student.predict_pcmd(f, rounded=False) for f in frames])
 
 
+@pytest.mark.slow
 def test_openvino_matches_torch(module, exported):
     pytest.importorskip("openvino")
     ov = OnnxStudent(exported, runtime="openvino", precision="fp32")
@@ -58,6 +59,7 @@ def test_openvino_matches_torch(module, exported):
     assert np.abs(ov.forward(x[:1]) - ref[:1]).max() <= 1e-4
 
 
+@pytest.mark.slow
 def test_int8_is_calibrated_and_marked(tmp_path, module, exported):
     q = quantize_student_int8(exported, tmp_path / "s.int8.onnx", _frames(8, 2))
     s = OnnxStudent(q)
@@ -89,6 +91,7 @@ def checkpoint(tmp_path, module) -> str:
     return str(path)
 
 
+@pytest.mark.slow
 def test_controller_runtimes(checkpoint, exported, module, monkeypatch):
     from nser.flight.student_controller import StudentController
 

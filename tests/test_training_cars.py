@@ -15,6 +15,7 @@ from nser.sim.cars import DEFAULT_DIR, DEFAULT_N, KINDS, main, procedural_car, w
 from nser.sim.twin import URDF_TARGET, Twin, check_scene
 
 
+@pytest.mark.slow
 def test_shipped_cars_are_the_generators_and_twin_random_lists_them(tmp_path):
     made = write_cars(tmp_path / "cars", DEFAULT_N)
     shipped = ROOT / DEFAULT_DIR
@@ -48,6 +49,7 @@ def test_each_kind_loads_at_its_length_with_lights_front_and_back(tmp_path, kind
     assert np.all(np.isfinite(scene.bounds))
 
 
+@pytest.mark.slow
 def test_urdf_entry_is_the_racecar_and_the_scene_is_recorded(tmp_path, camera_cfg):
     sim = load_conf("sim", "twin")
     cars = write_cars(tmp_path / "c", 1)

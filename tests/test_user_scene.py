@@ -230,7 +230,10 @@ def test_render_maps_grow_to_hold_barrel_rays():
 @pytest.mark.parametrize(
     "cal_text",
     [
-        "# size: 1280 720\n930 0 650\n0 925 352\n0 0 1\n-0.28 0.09 0.0005 -0.0008 0\n",
+        pytest.param(  # with lens distortion: a 1280×720 lens map (11 s), in the slow tier
+            "# size: 1280 720\n930 0 650\n0 925 352\n0 0 1\n-0.28 0.09 0.0005 -0.0008 0\n",
+            marks=pytest.mark.slow,
+        ),
         "# size: 640 360\n470 0 300\n0 470 190\n0 0 1\n",  # off-centre principal point, no lens
     ],
 )
@@ -360,6 +363,7 @@ def test_scene_draws_are_seeded_and_within_bounds(tmp_path):
         draw_scene({"target_hue_deg": [5, -5]}, (0,), 0, 1)
 
 
+@pytest.mark.slow
 def test_random_twin_varies_scenes_keeps_labels_and_is_deterministic(camera_cfg, tmp_path):
     from nser.sim.twin import Twin
 
@@ -383,6 +387,7 @@ def test_random_twin_varies_scenes_keeps_labels_and_is_deterministic(camera_cfg,
         assert np.array_equal(tw.render(*g).rgb, frames[1].rgb)
 
 
+@pytest.mark.slow
 def test_target_mesh_list_and_car_distractors(sim_cfg, camera_cfg, tmp_path):
     from nser.sim.twin import Twin
 

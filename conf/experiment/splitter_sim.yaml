@@ -15,6 +15,7 @@ model:
   input_mode: roi             # roi (crop around the car mask, ≈ 10× cheaper) | full (the paper's)
   roi_size: 128
   roi_margin: 0.15
+  roi_align: box              # box (frame axes) | principal (turned so the car lies lengthwise)
   full_size: [180, 320]       # full mode: frames resized to [H, W] for training and inference
   schedule:                   # per-part BCE first, the constraints ramped in over warmup_epochs
     bce: 1.0

@@ -12,8 +12,12 @@ nothing to split and the teacher never calls the splitter.
 
 Two input modes: ``full`` feeds the whole frame (optionally resized to ``full_size`` = (H, W));
 ``roi`` crops a square around the car mask's bounding box with a margin and resizes it to
-``roi_size``: far cheaper on a CPU at the same car resolution. The crop / paste
-functions here are pure so that inference (:mod:`nser.perception.splitter`) uses the very same.
+``roi_size``: far cheaper on a CPU at the same car resolution. The ROI is either aligned with the
+frame (``roi_align=box``) or turned so that the mask's principal axis, the car's length, lies
+horizontal (``roi_align=principal``): the network then sees every car lengthwise and has only to
+tell its left end from its right, instead of learning each cue at every rotation. The crop /
+paste functions here are pure so that inference (:mod:`nser.perception.splitter`) uses the very
+same.
 """
 
 from __future__ import annotations
@@ -36,6 +40,7 @@ from nser.core.io import read_json
 from nser.geometry.obb import PART_BACK, PART_FRONT
 
 INPUT_MODES = ("full", "roi")
+ROI_ALIGNS = ("box", "principal")
 Box = tuple[int, int, int, int]
 # Nearest-neighbour resize for masks and part maps. OpenCV's INTER_NEAREST samples pixel corners
 # (a half-pixel shift: a crop→paste round trip of a small car loses ≈ 7 % IoU); _EXACT samples
@@ -116,6 +121,82 @@ def image_interpolation(src_side: int, dst_side: int) -> int:
     return cv2.INTER_AREA if dst_side < src_side else cv2.INTER_LINEAR
 
 
+def principal_roi(
+    mask: np.ndarray, size: int, margin: float = 0.15, min_side: int = 8
+) -> np.ndarray:
+    """The 2×3 affine map from frame pixels to a size×size ROI whose x axis is the mask's
+    principal axis (the eigenvector of its pixel covariance with the larger eigenvalue, turned to
+    point right: the map is fixed up to that sign, which the network's flip augmentation covers).
+
+    The square's side is the mask's longer extent along those axes · (1 + 2·margin), centred on
+    the extent's middle, as :func:`roi_box` does in frame axes.
+    """
+    ys, xs = np.nonzero(np.asarray(mask))
+    if xs.size == 0:
+        raise ValueError("principal_roi needs a non-empty mask")
+    pts = np.stack([xs, ys], axis=1).astype(np.float64) + 0.5  # pixel centres
+    centre = pts.mean(axis=0)
+    d = pts - centre
+    if xs.size > 1:
+        _, vecs = np.linalg.eigh(d.T @ d)
+        u = vecs[:, 1]
+    else:
+        u = np.array([1.0, 0.0])
+    if u[0] < 0 or (u[0] == 0 and u[1] < 0):
+        u = -u
+    v = np.array([-u[1], u[0]])
+    a, b = d @ u, d @ v
+    mid = centre + u * (a.max() + a.min()) / 2 + v * (b.max() + b.min()) / 2
+    side = max((a.max() - a.min() + 1.0), (b.max() - b.min() + 1.0)) * (1.0 + 2.0 * margin)
+    side = max(side, float(min_side))
+    k = float(size) / side
+    rot = np.stack([u, v]) * k  # rows: ROI x and y axes, in ROI pixels per frame pixel
+    return np.hstack([rot, (size / 2.0 - rot @ mid)[:, None]])
+
+
+def warp_roi(
+    arr: np.ndarray, roi: np.ndarray, size: int, interpolation: int = cv2.INTER_LINEAR, fill=0
+) -> np.ndarray:
+    """Sample the size×size ROI of :func:`principal_roi` out of an H×W(×C) array."""
+    if interpolation == MASK_INTERP:  # warpAffine knows no _EXACT; it samples pixel centres
+        interpolation = cv2.INTER_NEAREST
+    is_bool = arr.dtype.kind == "b"
+    a = arr.astype(np.uint8) if is_bool else np.ascontiguousarray(arr)
+    out = cv2.warpAffine(
+        a, roi, (size, size), flags=interpolation, borderMode=cv2.BORDER_CONSTANT, borderValue=fill
+    )
+    if arr.ndim == 3 and out.ndim == 2:
+        out = out[..., None]
+    return out.astype(bool) if is_bool else out
+
+
+def unwarp_roi(
+    pred_roi: np.ndarray,
+    roi: np.ndarray,
+    frame_shape: Sequence[int],
+    interpolation: int = cv2.INTER_LINEAR,
+    fill: float = 0,
+) -> np.ndarray:
+    """Inverse of :func:`warp_roi`: an S×S(×C) prediction back in a frame of ``frame_shape[:2]``,
+    ``fill`` outside the ROI."""
+    h, w = int(frame_shape[0]), int(frame_shape[1])
+    if interpolation == MASK_INTERP:
+        interpolation = cv2.INTER_NEAREST
+    src = np.ascontiguousarray(pred_roi)
+    chans = src.shape[2] if src.ndim == 3 else 1
+    out = cv2.warpAffine(
+        src,
+        roi,
+        (w, h),
+        flags=interpolation | cv2.WARP_INVERSE_MAP,
+        borderMode=cv2.BORDER_CONSTANT,
+        borderValue=(fill,) * min(chans, 4),
+    )
+    if src.ndim == 3 and out.ndim == 2:
+        out = out[..., None]
+    return out
+
+
 def prepare_input(
     rgb: np.ndarray,
     mask: np.ndarray,
@@ -125,12 +206,29 @@ def prepare_input(
     roi_margin: float = 0.15,
     full_size: Sequence[int] | None = None,
     parts: np.ndarray | None = None,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray | None, Box | None]:
-    """Frame → network-sized (rgb, mask, parts, box) as training and inference both do it.
+    roi_align: str = "box",
+) -> tuple[np.ndarray, np.ndarray, np.ndarray | None, Box | np.ndarray | None]:
+    """Frame → network-sized (rgb, mask, parts, roi) as training and inference both do it.
 
-    ``box`` is the ROI box in ``roi`` mode, None in ``full`` mode. ``mask`` must be non-empty in
-    ``roi`` mode.
+    ``roi`` is the ROI box in ``roi`` mode with ``roi_align=box``, the 2×3 frame → ROI affine map
+    with ``roi_align=principal``, None in ``full`` mode. ``mask`` must be non-empty in ``roi``
+    mode.
     """
+    if mode == "roi" and roi_align == "principal":
+        roi = principal_roi(mask, roi_size, roi_margin)
+        scale = float(np.hypot(*roi[0, :2]))
+        interp = cv2.INTER_AREA if scale < 1.0 else cv2.INTER_LINEAR
+        if interp == cv2.INTER_AREA:  # warpAffine has no area filter: pre-blur to the new scale
+            sigma = 0.5 * (1.0 / scale - 1.0)
+            rgb_src = cv2.GaussianBlur(rgb, (0, 0), sigma) if sigma > 0.3 else rgb
+            interp = cv2.INTER_LINEAR
+        else:
+            rgb_src = rgb
+        rgb = warp_roi(rgb_src, roi, roi_size, interp)
+        mask = warp_roi(mask, roi, roi_size, MASK_INTERP)
+        if parts is not None:
+            parts = warp_roi(parts, roi, roi_size, MASK_INTERP)
+        return rgb, mask, parts, roi
     if mode == "roi":
         box = roi_box(mask, roi_margin)
         interp = image_interpolation(box[2] - box[0], roi_size)
@@ -281,10 +379,12 @@ def load_frame(frame: SplitterFrame) -> tuple[np.ndarray, np.ndarray, np.ndarray
 # ---------------------------------------------------------------------------------------------
 
 
-def build_augmentation() -> Any:
+def build_augmentation(vertical_flip: bool = False) -> Any:
     """Photometric + geometric augmentation applied jointly to image, mask and part map.
 
-    Labels live in image space, so a horizontal flip keeps front as front. The small affine
+    Labels live in image space, so a horizontal flip keeps front as front; ``vertical_flip``
+    adds the mirror across the car's length (principal-axis ROIs, whose side of that axis is
+    arbitrary). The small affine
     (scale, shift, rotation) also stands in for the ROI jitter of a YOLO mask vs the ground truth.
     Hue shifts stay small: the car's colours are cues for its front.
     """
@@ -296,6 +396,7 @@ def build_augmentation() -> Any:
     return A.Compose(
         [
             A.HorizontalFlip(p=0.5),
+            A.VerticalFlip(p=0.5 if vertical_flip else 0.0),
             A.Affine(
                 scale=(0.9, 1.1),
                 translate_percent=(-0.06, 0.06),
@@ -354,15 +455,20 @@ class SplitterDataset(Dataset):
         full_size: Sequence[int] | None = None,
         augment: bool = False,
         min_mask_pixels: int = 20,
+        roi_align: str = "box",
     ) -> None:
         check_choice("data.input_mode", input_mode, INPUT_MODES)
+        check_choice("model.roi_align", roi_align, ROI_ALIGNS)
         self.input_mode = input_mode
+        self.roi_align = roi_align
         self.roi_size = _check_size("data.roi_size", roi_size)
         self.roi_margin = float(roi_margin)
         self.full_size = _check_full_size(full_size)
         self.runs = resolve_runs(sources, split)
         self.frames = index_frames(self.runs, max(int(min_mask_pixels), 1))
-        self.augment = build_augmentation() if augment else None
+        self.augment = (
+            build_augmentation(vertical_flip=roi_align == "principal") if augment else None
+        )
 
     def __len__(self) -> int:
         return len(self.frames)
@@ -377,6 +483,7 @@ class SplitterDataset(Dataset):
             roi_margin=self.roi_margin,
             full_size=self.full_size,
             parts=parts,
+            roi_align=self.roi_align,
         )
         mask = mask.astype(np.uint8)
         if self.augment is not None:
@@ -407,9 +514,11 @@ class SplitterDataModule(L.LightningDataModule):
         num_workers: int = 0,
         augment: bool = True,
         min_mask_pixels: int = 20,
+        roi_align: str = "box",
     ) -> None:
         super().__init__()
         check_choice("data.input_mode", input_mode, INPUT_MODES)
+        check_choice("model.roi_align", roi_align, ROI_ALIGNS)
         train_sources = [str(p) for p in _as_paths(train_sources)]  # plain, for the checkpoint
         if val_sources is not None:
             val_sources = [str(p) for p in _as_paths(val_sources)]
@@ -423,6 +532,7 @@ class SplitterDataModule(L.LightningDataModule):
             roi_margin=roi_margin,
             full_size=full_size,
             min_mask_pixels=min_mask_pixels,
+            roi_align=roi_align,
         )
         self.batch_size = int(batch_size)
         self.num_workers = int(num_workers)

@@ -23,11 +23,13 @@ import logging
 import math
 import os
 import shutil
+import signal
 import sys
 import tempfile
 import threading
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterator, Mapping
+from contextlib import contextmanager
 from dataclasses import dataclass
 from datetime import datetime
 from pathlib import Path
@@ -747,7 +749,18 @@ class OlympeBackend:
 
     def _land_now(self) -> BaseException | None:
         """Hover, then Landing (tried up to 3 times), if anything is flying; returns the
-        interruption (Ctrl-C, SIGTERM's SystemExit) that arrived meanwhile, if any."""
+        interruption (Ctrl-C, SIGTERM's SystemExit) that arrived meanwhile, if any.
+
+        Signals are held for the whole sequence (:func:`held_interrupts`): Python raises a
+        signal's exception at whatever bytecode comes next, so a Ctrl-C caught only around the
+        link calls could still escape between a confirmed Landing and ``safety.landed``, leaving
+        the state and the recording unfinished.
+        """
+        with held_interrupts() as held:
+            pending = self._land_sequence()
+        return pending or held.exception()
+
+    def _land_sequence(self) -> BaseException | None:
         if not self.safety.must_land:
             self.safety.landed(True, self.now())
             return None
@@ -826,3 +839,45 @@ class OlympeBackend:
                     self.link.close()
                 except Exception:  # noqa: BLE001 - already landed; a failed disconnect is no crash
                     log.exception("disconnecting from the drone failed")
+
+
+class _Held:
+    """The signals :func:`held_interrupts` caught, and the handlers they would have run."""
+
+    def __init__(self) -> None:
+        self.signals: list[int] = []
+        self.handlers: dict[int, Any] = {}
+
+    def exception(self) -> BaseException | None:
+        """The exception the first held signal's own handler raises (Ctrl-C: KeyboardInterrupt;
+        the job's SIGTERM handler: SystemExit), or None."""
+        for signum in self.signals:
+            handler = self.handlers.get(signum)
+            if handler is signal.SIG_IGN:
+                continue
+            if not callable(handler):  # SIG_DFL: what the default action would end with
+                return KeyboardInterrupt() if signum == signal.SIGINT else SystemExit(128 + signum)
+            try:
+                handler(signum, None)
+            except BaseException as exc:  # noqa: BLE001 - handed back to be raised after landing
+                return exc
+        return None
+
+
+@contextmanager
+def held_interrupts() -> Iterator[_Held]:
+    """Hold SIGINT and SIGTERM for a critical section (the landing): they are recorded, not
+    acted on; ``.exception()`` of the yielded record gives what their handlers would raise.
+    Only the main thread can set handlers: elsewhere (the watchdog thread) nothing is held."""
+    held = _Held()
+    if threading.current_thread() is not threading.main_thread():
+        yield held
+        return
+    nums = (signal.SIGINT, signal.SIGTERM)
+    for n in nums:
+        held.handlers[n] = signal.signal(n, lambda signum, _frame: held.signals.append(signum))
+    try:
+        yield held
+    finally:
+        for n in nums:
+            signal.signal(n, held.handlers[n])

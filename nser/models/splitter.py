@@ -21,7 +21,7 @@ from torchmetrics import MeanMetric
 from torchmetrics.classification import BinaryJaccardIndex
 
 from nser.core.errors import ConfigError, check_choice, check_range
-from nser.data.splitter_data import INPUT_MODES
+from nser.data.splitter_data import INPUT_MODES, ROI_ALIGNS
 
 CHANNELS = (32, 64, 128, 256)
 LOSS_TERMS = ("bce_front", "bce_back", "partition", "overlap", "coverage")
@@ -222,8 +222,9 @@ class SplitterModule(L.LightningModule):
 
     Batches are dicts from :class:`~nser.data.splitter_data.SplitterDataset`: ``image`` B×3×H×W
     in [0, 1], ``mask`` B×1×H×W in {0, 1}, ``target`` B×2×H×W (front, back). ``input_mode``,
-    ``roi_size``, ``roi_margin`` and ``full_size`` are stored with the weights so that inference
-    (:class:`~nser.perception.splitter.SplitterPredictor`) prepares frames as training did.
+    ``roi_size``, ``roi_margin``, ``roi_align`` and ``full_size`` are stored with the weights so
+    that inference (:class:`~nser.perception.splitter.SplitterPredictor`) prepares frames as
+    training did.
 
     Logged: ``train/loss``, ``train/<term>``, ``train/w_<term>`` (current weights); ``val/loss``
     (end-of-schedule weights, comparable across epochs), ``val/<term>``, ``val/iou_front``,
@@ -243,9 +244,11 @@ class SplitterModule(L.LightningModule):
         roi_size: int = 128,
         roi_margin: float = 0.15,
         full_size: list[int] | tuple[int, int] | None = None,
+        roi_align: str = "box",
     ) -> None:
         super().__init__()
         check_choice("model.input_mode", input_mode, INPUT_MODES)
+        check_choice("model.roi_align", roi_align, ROI_ALIGNS)
         check_range("model.dropout", dropout, 0.0, 0.9)
         check_range("model.roi_margin", roi_margin, 0.0, 2.0)
         if int(roi_size) < 16:

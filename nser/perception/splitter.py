@@ -18,10 +18,13 @@ import numpy as np
 import torch
 
 from nser.core.errors import ConfigError, DataError, check_choice
-from nser.data.splitter_data import INPUT_MODES, paste_back, prepare_input
+from nser.data.splitter_data import INPUT_MODES, paste_back, prepare_input, unwarp_roi
 from nser.geometry.obb import PART_BACK, PART_FRONT
 
 TRAIN_HINT = "train one with `python -m nser.train experiment=splitter_sim`"
+
+
+_UNCOMPUTED = -1.0e6  # logits outside a principal-axis ROI before they become -inf
 
 
 class SplitterPredictor:
@@ -70,6 +73,7 @@ class SplitterPredictor:
         self.mode: str = mode or hp.get("input_mode", "full")
         self.roi_size = int(hp.get("roi_size", 128))
         self.roi_margin = float(hp.get("roi_margin", 0.15))
+        self.roi_align = str(hp.get("roi_align", "box"))  # checkpoints older than the option
         full_size = hp.get("full_size")
         self.full_size = None if full_size is None else tuple(int(v) for v in full_size)
         self.device = torch.device(device)
@@ -134,6 +138,7 @@ class SplitterPredictor:
             roi_size=self.roi_size,
             roi_margin=self.roi_margin,
             full_size=self.full_size,
+            roi_align=self.roi_align,
         )
         image = torch.from_numpy(np.ascontiguousarray(x_rgb.transpose(2, 0, 1))).float() / 255.0
         m = torch.from_numpy(x_mask.astype(np.float32))[None]
@@ -145,6 +150,11 @@ class SplitterPredictor:
             with torch.inference_mode(), inference_autocast(self.precision, str(self.device)):
                 out = self.module(image[None].to(self.device), m[None].to(self.device))
             out = out[0].float().cpu().numpy().transpose(1, 2, 0)  # S×S×2
+        if isinstance(box, np.ndarray):  # a principal-axis ROI; its border is a fill, not -inf:
+            # bilinear sampling would mix -inf into the pixels next to it (NaN)
+            lg = unwarp_roi(out, box, (h, w), cv2.INTER_LINEAR, fill=_UNCOMPUTED)
+            lg[(lg < _UNCOMPUTED / 10).any(axis=-1)] = -np.inf
+            return lg
         if box is not None:
             return paste_back(out, box, (h, w), cv2.INTER_LINEAR, fill=-np.inf)
         if out.shape[:2] != (h, w):

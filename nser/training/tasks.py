@@ -208,6 +208,7 @@ def train_splitter_task(c: dict, out: Path) -> dict[str, Any]:
         roi_size=m["roi_size"],
         roi_margin=m["roi_margin"],
         full_size=m["full_size"],
+        roi_align=m.get("roi_align", "box"),
         batch_size=d["batch_size"],
         num_workers=d["num_workers"],
         augment=d["augment"],
