@@ -58,3 +58,19 @@ def _has_preset(job: str) -> bool:
         or (not isinstance(d, str) and any(str(k).lstrip("/").startswith("preset") for k in d))
         for d in defaults
     )
+
+
+def test_documented_dict_overrides_compose():
+    """The benchmark's throughput overrides as docs/benchmark.md writes them (a dict given on the
+    command line replaces the null default; an empty dict in struct mode refused its keys)."""
+    cfg = _compose(
+        "benchmark",
+        [
+            "benchmark.throughput.perception={runtime: openvino, window: {enabled: true}}",
+            "benchmark.throughput.student={runtime: openvino, precision: bf16}",
+        ],
+    )
+    tp = cfg["benchmark"]["throughput"]
+    assert tp["perception"] == {"runtime": "openvino", "window": {"enabled": True}}
+    assert tp["student"] == {"runtime": "openvino", "precision": "bf16"}
+    _validate(cfg)

@@ -80,3 +80,19 @@ def test_speedups_compare_bf16_like_for_like():
     assert s["student_vs_teacher_full"] == 10.0 and s["student_bf16_vs_teacher_full"] == 40.0
     assert s["student_bf16_vs_teacher_full_bf16"] == 30.0
     assert "student_vs_teacher_full_bf16" not in s
+
+
+def test_yolo_mask_logits_are_float32_under_bf16_autocast():
+    """The learned teacher's bf16 path: ultralytics runs under CPU autocast, which interpolates
+    the prototype masks in bf16; numpy has no bf16, so a detection crashed the frame."""
+    import torch
+
+    from nser.perception.yolo import mask_logits
+
+    proto, coeffs = torch.randn(32, 40, 64), torch.randn(2, 32)
+    # a letterboxed frame, and a frame of the input's own size (the tracking window's crop)
+    for frame_hw in ((90, 160), (160, 256)):
+        with torch.autocast("cpu", dtype=torch.bfloat16):
+            out = mask_logits(proto.bfloat16(), coeffs.bfloat16(), (160, 256), frame_hw)
+        assert out.dtype == torch.float32 and tuple(out.shape) == (2, *frame_hw)
+        assert out.numpy().shape == (2, *frame_hw)

@@ -35,8 +35,8 @@ throughput:
   flights: 3               # the start poses in turn
   timeout_s: 30            # simulated seconds at most per flight (flight.termination.timeout_s)
   threads: null            # torch threads in the flights (null: all cores)
-  perception: {}           # on top of conf/perception/learned.yaml, e.g. {runtime: openvino, window: {enabled: true}}
-  student: {}              # on top of conf/controller/student.yaml, e.g. {runtime: openvino, precision: bf16}
+  perception: null         # on top of conf/perception/learned.yaml, e.g. {runtime: openvino, window: {enabled: true}}
+  student: null            # on top of conf/controller/student.yaml, e.g. {runtime: openvino, precision: bf16}
   weights:
     yolo: ${benchmark.weights.yolo}
     splitter: ${benchmark.weights.splitter}

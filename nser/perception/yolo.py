@@ -135,7 +135,8 @@ def mask_logits(
     c, mh, mw = proto.shape
     x = (coeffs.float() @ proto.float().view(c, -1)).view(1, -1, mh, mw)
     x = F.interpolate(x, size=tuple(input_hw), mode="bilinear", align_corners=False)
-    return ops.scale_masks(x, tuple(frame_hw))[0]
+    # float32 also under bf16 autocast (which runs the interpolation in bf16): numpy has no bf16
+    return ops.scale_masks(x, tuple(frame_hw))[0].float()
 
 
 @functools.cache
@@ -269,13 +270,13 @@ class YoloSegmenter:
         if r.masks is None or r.boxes is None or len(r.boxes) == 0:
             return None
         i = int(r.boxes.conf.argmax())
-        m = r.masks.data[i].cpu().numpy() > 0.5
+        m = r.masks.data[i].float().cpu().numpy() > 0.5  # .float(): bf16 has no numpy type
         logits = getattr(r, "mask_logits", None)
         if self.refine_radius and logits is not None:
             fine = refine_mask(
                 rgb,
-                logits[i].cpu().numpy(),
-                r.boxes.xyxy[i].cpu().numpy(),
+                logits[i].float().cpu().numpy(),
+                r.boxes.xyxy[i].float().cpu().numpy(),
                 self.refine_radius,
                 self.refine_eps,
             )
