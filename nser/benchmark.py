@@ -25,7 +25,7 @@ from omegaconf import DictConfig
 
 from nser.app.job import cli, machine_info, to_container
 from nser.app.perf import latency_stats
-from nser.core.errors import check_choice, check_range
+from nser.core.errors import NserError, check_choice, check_range
 from nser.core.io import atomic_write_text, write_json
 
 MODES = ("latency", "render")
@@ -115,10 +115,8 @@ def bench_latency(cfg: DictConfig, out: Path) -> dict[str, Any]:
             results[key] = res
             by_device.setdefault(device, {})[name] = res
             log.info("  %s: %.1f ms (%.1f fps)", key, res["avg_ms"], res["fps"])
-    throughput = bench_throughput(cfg, out)
     return {
         "evaluators": results,
-        "throughput": throughput,
         "speedups": {d: perf.speedups(r) for d, r in by_device.items()},
         "skipped_devices": skipped,
         "frames": [f.name for f in frames],
@@ -147,7 +145,12 @@ def bench_throughput(cfg: DictConfig, out: Path) -> dict[str, Any]:
         log.info("throughput: %s, %d flights", kind, tp["flights"])
         args = (kind, base, tp, str(out))
         fn = perf.time_flights
-        rows[kind] = perf.run_isolated(fn, *args) if cfg.benchmark.isolate else fn(*args)
+        try:
+            rows[kind] = perf.run_isolated(fn, *args) if cfg.benchmark.isolate else fn(*args)
+        except NserError as exc:  # e.g. weights that do not find the car: the other rows go on
+            log.error("throughput %s failed: %s", kind, exc)
+            rows[kind] = {"error": str(exc)}
+            continue
         r = rows[kind]
         log.info(
             "  %s: %.2f flights/min, %.2f sim s / wall s",
@@ -173,6 +176,10 @@ def run(cfg: DictConfig, out: Path) -> dict:
         doc.update(bench_latency(cfg, out))
         if doc["cuda"]:
             doc["device"] = f"cpu + cuda ({doc['cuda']})"
+        # the latency rows are on disk before the flights start (those take minutes, and a
+        # failure there must not lose them)
+        write_json(out / "benchmark.json", doc)
+        doc["throughput"] = bench_throughput(cfg, out)
         from nser.report.tables import table4
 
         table = table4(doc)

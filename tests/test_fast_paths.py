@@ -283,12 +283,42 @@ def test_table4_has_the_paper_rows_and_throughput():
                 "statuses": {"arrived": 2},
             },
             "learned": {"skipped": "no weights"},
+            "student": {"error": "the car is not visible from the goal pose | check"},
         },
     }
     md = table4(doc)
+    assert (
+        "| student | – | – | – | – | failed: the car is not visible from the goal pose / check |"
+        in md
+    )
     assert "| paper: NSER IBVS (≙ teacher_full) |" in md and "20.69" in md
     assert "| student | " in md and "8.0×" in md  # 80 / 10 ms
     assert "| oracle | 2 | 12.00 | 6.00 | 11.1 | arrived 2 |" in md
+
+
+def test_a_failing_throughput_controller_is_recorded_and_the_others_run(tmp_path, monkeypatch):
+    from hydra import compose, initialize_config_dir
+
+    from nser import benchmark
+    from nser.app import perf
+    from nser.app.job import CONF_DIR
+    from nser.core.errors import DataError
+
+    def fake(kind, base, tp, out):
+        if kind == "learned":
+            raise DataError("the car is not visible from the goal pose")
+        return {"flights": 1, "flights_per_min": 1.0, "sim_s_per_wall_s": 1.0}
+
+    monkeypatch.setattr(perf, "time_flights", fake)
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base=None):
+        cfg = compose(
+            config_name="benchmark",
+            overrides=["benchmark.isolate=false", "benchmark.throughput.flights=1"],
+        )
+    rows = benchmark.bench_throughput(cfg, tmp_path)
+    assert list(rows) == ["oracle", "learned", "student"]
+    assert rows["learned"] == {"error": "the car is not visible from the goal pose"}
+    assert rows["student"]["flights"] == 1
 
 
 @pytest.mark.slow

@@ -180,6 +180,10 @@ def throughput_table(rows: Mapping[str, Mapping]) -> str:
         if "skipped" in r:
             lines.append(f"| {name} | – | – | – | – | skipped: {r['skipped']} |")
             continue
+        if "error" in r:
+            why = " ".join(str(r["error"]).split())[:160].replace("|", "/")
+            lines.append(f"| {name} | – | – | – | – | failed: {why} |")
+            continue
         st = ", ".join(f"{k} {v}" for k, v in sorted(r["statuses"].items()))
         lines.append(
             f"| {name} | {r['flights']} | {r['flights_per_min']:.2f} | {r['sim_s_per_wall_s']:.2f} "
