@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import signal
 import subprocess
 import sys
 from pathlib import Path
@@ -52,6 +53,18 @@ def _no_hydra_state_between_tests():
 
     GlobalHydra.instance().clear()
     HydraConfig.instance().cfg = None
+
+
+@pytest.fixture(autouse=True)
+def _signal_handlers_restored():
+    """Lightning answers a KeyboardInterrupt during fit by ignoring SIGINT for good (then
+    exits): a test that interrupts a training in-process must not leave that to the next."""
+    nums = (signal.SIGINT, signal.SIGTERM)
+    before = {n: signal.getsignal(n) for n in nums}
+    yield
+    for n, handler in before.items():
+        if signal.getsignal(n) is not handler:
+            signal.signal(n, handler)
 
 
 PROCESS_NAMES = {"run_job", "subprocess", "Popen", "check_output"}

@@ -892,6 +892,7 @@ def test_a_second_ctrl_c_while_landing_is_held_until_the_landing_is_confirmed():
                 signal.raise_signal(signal.SIGINT)
             return out
 
+    before = signal.getsignal(signal.SIGINT)
     link = CtrlCOnce(clock)
     b = make_backend(link, clock)
     ctrl = ScriptedController(lambda i: ([5, 5, 5], True), fail_at=4, exc=KeyboardInterrupt())
@@ -900,7 +901,7 @@ def test_a_second_ctrl_c_while_landing_is_held_until_the_landing_is_confirmed():
             fly_scripted(b, ctrl)
         assert link.names()[-2:] == ["hover", "land"] and link.names().count("land") == 1
         assert b.safety.state is State.LANDED and b.safety.reason == "interrupted"
-        assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+        assert signal.getsignal(signal.SIGINT) is before  # the handler is given back
         link = CtrlCOnce(clock)
         b = make_backend(link, clock)
         ctrl = ScriptedController(lambda i: ([5, 5, 5], True), fail_at=4, exc=KeyboardInterrupt())
