@@ -264,6 +264,7 @@ BIG = [*GEN, "generate.train_runs=6", "generate.frames_per_run=60", "generate.wo
 
 
 def _start(out: Path):
+    import signal
     import subprocess
     import sys
 
@@ -276,6 +277,9 @@ def _start(out: Path):
         stderr=subprocess.PIPE,
         text=True,
         start_new_session=True,
+        # Ctrl-C as a terminal's job gets it, also when pytest runs as a shell's background job
+        # (those start with SIGINT ignored, and a child inherits that)
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )
 
 
