@@ -217,14 +217,10 @@ def prepare_input(
     if mode == "roi" and roi_align == "principal":
         roi = principal_roi(mask, roi_size, roi_margin)
         scale = float(np.hypot(*roi[0, :2]))
-        interp = cv2.INTER_AREA if scale < 1.0 else cv2.INTER_LINEAR
-        if interp == cv2.INTER_AREA:  # warpAffine has no area filter: pre-blur to the new scale
-            sigma = 0.5 * (1.0 / scale - 1.0)
-            rgb_src = cv2.GaussianBlur(rgb, (0, 0), sigma) if sigma > 0.3 else rgb
-            interp = cv2.INTER_LINEAR
-        else:
-            rgb_src = rgb
-        rgb = warp_roi(rgb_src, roi, roi_size, interp)
+        # shrinking: warpAffine has no area filter, so pre-blur to the new scale
+        sigma = 0.5 * (1.0 / scale - 1.0) if scale < 1.0 else 0.0
+        src = cv2.GaussianBlur(rgb, (0, 0), sigma) if sigma > 0.3 else rgb
+        rgb = warp_roi(src, roi, roi_size, cv2.INTER_LINEAR)
         mask = warp_roi(mask, roi, roi_size, MASK_INTERP)
         if parts is not None:
             parts = warp_roi(parts, roi, roi_size, MASK_INTERP)
