@@ -51,6 +51,7 @@ def _raw(student, frames):
 def test_openvino_matches_torch(module, exported):
     pytest.importorskip("openvino")
     ov = OnnxStudent(exported, runtime="openvino", precision="fp32")
+    assert ov.net.takes_rgb  # the uint8 frame is normalised inside OpenVINO's graph
     frames = _frames(3, 1)
     assert np.abs(_raw(ov, frames) - _raw(module, frames)).max() <= 1e-2  # PCMD units
     x = np.random.default_rng(0).standard_normal((2, 3, 224, 224)).astype(np.float32)

@@ -15,6 +15,8 @@ Evaluators (``benchmark.evaluators``):
 - ``teacher_oracle`` — keypoints from the twin's exact part map → IBVS (the analytic floor).
 - ``student`` / ``student_fast`` — frame → CNN → de-normalised PCMD (torch eager).
 - ``student_onnx`` / ``student_fast_onnx`` — the same network exported to ONNX, onnxruntime.
+- ``student_winograd`` (``student_fast_winograd``) — torch fp32 with batch norm folded and the
+  3×3 convolutions computed by Winograd F(4×4, 3×3) (:mod:`nser.deploy.winograd`).
 - ``*_bf16`` (``teacher_full_bf16``, ``teacher_roi_bf16``, ``student_bf16``,
   ``student_fast_bf16``) — the same path under torch's bf16 autocast (the students also
   channels-last): fast on CPUs with native bf16 (AMX / AVX512-BF16), emulated and slow elsewhere.
@@ -46,18 +48,21 @@ from nser.report.paper import PAPER_TEACHER
 
 @dataclass(frozen=True)
 class Spec:
-    """What an evaluator's name says: ``<base>[_window][_onnx|_openvino][_bf16|_int8]``."""
+    """What an evaluator's name says:
+    ``<base>[_window|_winograd][_onnx|_openvino][_bf16|_int8]``."""
 
     base: str  # teacher_full | teacher_roi | teacher_oracle | student | student_fast
     window: bool = False  # YOLO on the tracking window (teacher_roi)
     runtime: str = "torch"  # torch | onnx | openvino
     precision: str = "fp32"  # fp32 | bf16 | int8
+    conv: str = "direct"  # direct | winograd (the students in torch fp32)
 
     @property
     def name(self) -> str:
         return (
             self.base
             + ("_window" if self.window else "")
+            + ("" if self.conv == "direct" else f"_{self.conv}")
             + ("" if self.runtime == "torch" else f"_{self.runtime}")
             + ("" if self.precision == "fp32" else f"_{self.precision}")
         )
@@ -87,6 +92,7 @@ def _specs() -> list[Spec]:
             ("openvino", "int8"),
         ):
             out.append(Spec(arch, False, rt, prec))
+        out.append(Spec(arch, conv="winograd"))
     seen: dict[str, Spec] = {}
     for sp in out:
         seen.setdefault(sp.name, sp)
@@ -361,8 +367,10 @@ def _student(name: str, ctx: Mapping[str, Any], device: str, out: Path) -> Evalu
         info["precision"] = spec.precision
     else:
         runner = module.to(device).eval()
-        precision = runner.set_inference_precision(spec.precision)
+        precision = runner.set_inference_precision(spec.precision, spec.conv)
         layout = ", channels-last" if precision == "bf16" else ""
+        if spec.conv == "winograd":
+            layout = ", batch norm folded, 3×3 convolutions by Winograd F(4×4, 3×3)"
         info["runtime"] = f"torch eager ({device}, {precision}{layout})"
         info["precision"] = precision
 

@@ -185,6 +185,7 @@ RULES: dict[str, Rule] = {
     "controller.commands.bounds": ListOf(PCMD, length=3, nullable=True),
     "controller.precision": Choice(("fp32", "bf16", "auto")),
     "controller.quantize": Choice(("error_feedback", "round")),
+    "controller.conv": Choice(("direct", "winograd")),
     "controller.checkpoint": Rule("str", nullable=True),
     # perception
     "perception.name": Choice(("oracle", "learned")),

@@ -113,22 +113,33 @@ class OnnxStudent:
                 f"{self.path} is an fp32 student: precision=int8 needs a quantised file, from "
                 "`python -m nser.export ckpt=PATH export.precision=int8`."
             )
-        self.net = CpuNet(self.path, runtime, precision, threads)
+        from nser.data.student_data import IMAGENET_MEAN, IMAGENET_STD
+
+        # OpenVINO normalises the uint8 frame inside its graph (one numpy pass less a frame);
+        # forward() on normalised batches then compiles the plain graph when first called
+        rgb_input = (np.ravel(IMAGENET_MEAN).tolist(), np.ravel(IMAGENET_STD).tolist())
+        self.net = CpuNet(self.path, runtime, precision, threads, rgb_input=rgb_input)
+        self._plain: CpuNet | None = None if self.net.takes_rgb else self.net
+        self._threads = threads
         self.runtime, self.precision = runtime, precision
         self.image_size = int(self.meta["image_size"])
         self.bounds = CommandBounds.from_dict(self.meta["bounds"])
 
     def forward(self, x: np.ndarray) -> np.ndarray:
         """Normalised NCHW float32 batch → tanh outputs (N, 3)."""
-        return self.net.run(x)
+        if self._plain is None:
+            self._plain = CpuNet(self.path, self.runtime, self.precision, self._threads)
+        return self._plain.run(x)
 
     def predict_pcmd(self, rgb: np.ndarray, rounded: bool = True) -> np.ndarray:
         """One RGB uint8 frame → integer PCMD (roll, pitch, yaw), as ``StudentModule`` does
         (``rounded=False``: the de-normalised command before rounding, float)."""
-        from nser.data.student_data import preprocess
+        from nser.data.student_data import preprocess, resize_rgb
 
-        x = preprocess(rgb, self.image_size).numpy()[None]
-        y = self.forward(x)[0]
+        if self.net.takes_rgb:
+            y = self.net.run(resize_rgb(rgb, self.image_size)[None])[0]
+        else:
+            y = self.forward(preprocess(rgb, self.image_size).numpy()[None])[0]
         return to_pcmd(y, self.bounds) if rounded else denormalize(y, self.bounds)
 
 

@@ -136,7 +136,13 @@ def onnx_metadata(path: str | os.PathLike) -> dict[str, str]:
 
 
 class CpuNet:
-    """An ONNX graph compiled for the CPU: ``run(*arrays)`` → the first output (numpy)."""
+    """An ONNX graph compiled for the CPU: ``run(*arrays)`` → the first output (numpy).
+
+    ``rgb_input=(mean, std)`` (OpenVINO only, a graph with one NCHW float input): the compiled
+    graph takes the RGB uint8 batch (N, H, W, 3) itself and normalises it, ``(x / 255 − mean) /
+    std`` per channel, inside the graph (OpenVINO's PrePostProcessor, folded into the first
+    layer), which saves the numpy conversion a frame; :attr:`takes_rgb` says whether it does.
+    """
 
     def __init__(
         self,
@@ -144,11 +150,13 @@ class CpuNet:
         runtime: str = "onnx",
         precision: str = "fp32",
         threads: int | None = None,
+        rgb_input: tuple[Sequence[float], Sequence[float]] | None = None,
     ) -> None:
         check_runtime(runtime, precision)
         if runtime == "torch":
             raise ConfigError("CpuNet runs ONNX graphs: runtime must be onnx or openvino.")
         self.path, self.runtime, self.precision = Path(path), runtime, precision
+        self.takes_rgb = rgb_input is not None and runtime == "openvino"
         if not self.path.is_file():
             raise DataError(f"ONNX model {self.path} does not exist.")
         if runtime == "onnx":
@@ -176,18 +184,38 @@ class CpuNet:
             if threads:
                 config["INFERENCE_NUM_THREADS"] = int(threads)
             try:
-                compiled = core.compile_model(core.read_model(str(self.path)), "CPU", config)
+                model = core.read_model(str(self.path))
+                if self.takes_rgb:
+                    model = _rgb_preprocessing(model, *rgb_input)
+                compiled = core.compile_model(model, "CPU", config)
             except Exception as exc:  # noqa: BLE001 - OpenVINO raises its own types
                 raise DataError(f"OpenVINO cannot compile {self.path} ({exc}).") from exc
             self._request = compiled.create_infer_request()
             self.input_names = [i.get_any_name() for i in compiled.inputs]
 
     def run(self, *arrays: np.ndarray) -> np.ndarray:
+        if self.takes_rgb:
+            self._request.infer([np.ascontiguousarray(a, np.uint8) for a in arrays])
+            return np.array(self._request.get_output_tensor(0).data)
         xs = [np.ascontiguousarray(a, np.float32) for a in arrays]
         if self.runtime == "onnx":
             return self._session.run(None, dict(zip(self.input_names, xs, strict=True)))[0]
         self._request.infer(xs)
         return np.array(self._request.get_output_tensor(0).data)
+
+
+def _rgb_preprocessing(model: Any, mean: Sequence[float], std: Sequence[float]) -> Any:
+    """An OpenVINO model of one NCHW float input → the same model taking RGB uint8 NHWC."""
+    import openvino as ov
+    from openvino.preprocess import PrePostProcessor
+
+    ppp = PrePostProcessor(model)
+    ppp.input().tensor().set_element_type(ov.Type.u8).set_layout(ov.Layout("NHWC"))
+    ppp.input().model().set_layout(ov.Layout("NCHW"))
+    ppp.input().preprocess().convert_element_type(ov.Type.f32).mean(
+        [255.0 * float(m) for m in mean]
+    ).scale([255.0 * float(s) for s in std])
+    return ppp.build()
 
 
 class _Calibration:

@@ -68,6 +68,12 @@ class StudentController:
                 f"runtime of {['auto', *STUDENT_RUNTIMES]} and a precision of "
                 f"{list(STUDENT_PRECISIONS)}."
             )
+        conv = str(cfg.get("conv", "direct"))
+        if conv != "direct" and runtime != "torch":
+            raise ConfigError(
+                f"controller.conv={conv!r} is a torch algorithm; runtime={runtime!r} computes its "
+                "convolutions its own way: use controller.runtime=torch, or controller.conv=direct."
+            )
         if runtime != "torch":
             from nser.deploy.onnx import OnnxStudent
             from nser.deploy.runtime import check_runtime
@@ -88,7 +94,7 @@ class StudentController:
 
             check_runtime(runtime, precision, "controller.")
         module = _load_module(ckpt, str(cfg.get("device", "cpu")))
-        module.set_inference_precision(precision)
+        module.set_inference_precision(precision, conv)
         return cls(module, quantize)
 
     def reset(self) -> None:

@@ -25,6 +25,7 @@ from nser.data.normalization import AXES, PCMD_LIMIT, CommandBounds, resolve_bou
 
 INPUT_SIZE = 224
 LR_SCHEDULES = ("constant", "cosine")
+INFERENCE_CONVS = ("direct", "winograd")  # how predict_pcmd computes the 3×3 convolutions
 
 
 # --- networks ---------------------------------------------------------------------------------
@@ -250,6 +251,7 @@ class StudentModule(L.LightningModule):
 
     def on_fit_start(self) -> None:
         """Train in each network's fastest memory layout (``train_channels_last``)."""
+        self.__dict__["_inference_net"] = None  # a converted copy would hold stale weights
         self.set_layout(self.net.train_channels_last)
 
     def to_pcmd(self, y: torch.Tensor) -> torch.Tensor:
@@ -302,17 +304,42 @@ class StudentModule(L.LightningModule):
         )
         return {"optimizer": opt, "lr_scheduler": {"scheduler": sched, "interval": "epoch"}}
 
-    def set_inference_precision(self, precision: str = "auto") -> str:
+    def set_inference_precision(self, precision: str = "auto", conv: str = "direct") -> str:
         """Run :meth:`predict_pcmd` in ``fp32`` or ``bf16`` (``auto``: bf16 on CPUs with native
         bf16, see :mod:`nser.core.precision`), channels-last, where oneDNN's batch-1 convolutions
         are fastest (2 cores: paper student bf16 12.6 vs 21 ms, fp32 43 vs 45; student_fast bf16
-        7.9 vs 11.2, fp32 9.8 vs 12.2). Returns the precision chosen."""
+        7.9 vs 11.2, fp32 9.8 vs 12.2). Returns the precision chosen.
+
+        ``conv="winograd"``: fp32 with batch norm folded and the 3×3 convolutions computed by
+        Winograd F(4×4, 3×3) (:mod:`nser.deploy.winograd`; the same outputs to rounding, about
+        a third less time for the paper's student). ``auto`` then means fp32; bf16 is refused.
+        """
         from nser.core.precision import resolve_inference_precision
 
+        check_choice("controller.conv", conv, INFERENCE_CONVS)
+        if conv == "winograd":
+            if precision not in ("auto", "fp32"):
+                raise ConfigError(
+                    f"controller.conv=winograd runs in fp32, not precision={precision!r}: set "
+                    "controller.precision=fp32 (or auto), or controller.conv=direct for bf16."
+                )
+            from nser.deploy.winograd import to_winograd
+
+            # kept out of the module tree (a plain attribute), so checkpoints never carry it
+            self.__dict__["_inference_net"] = to_winograd(self.net)[0].to(self.device)
+            self.set_layout(channels_last=False)
+            self.inference_precision = "fp32"
+            return "fp32"
+        self.__dict__["_inference_net"] = None
         chosen = resolve_inference_precision(precision, str(self.device))
         self.set_layout(channels_last=True)
         self.inference_precision = chosen
         return chosen
+
+    @property
+    def inference_conv(self) -> str:
+        """``winograd`` when :meth:`set_inference_precision` converted the network, else ``direct``."""
+        return "direct" if self.__dict__.get("_inference_net") is None else "winograd"
 
     @torch.inference_mode()
     def predict_pcmd(self, rgb: np.ndarray, rounded: bool = True) -> np.ndarray:
@@ -329,8 +356,9 @@ class StudentModule(L.LightningModule):
         self.eval()
         try:
             x = preprocess(rgb, self.hparams.image_size).unsqueeze(0).to(self.device)
+            fused = self.__dict__.get("_inference_net")
             with inference_autocast(self.inference_precision, str(self.device)):
-                y = self(x)[0].float()
+                y = (fused(x) if fused is not None else self(x))[0].float()
         finally:
             self.train(was_training)
         if not rounded:
