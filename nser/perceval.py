@@ -12,10 +12,12 @@ the mask splitter, whose part map orders the keypoints. Writes ``per_frame.csv``
 from __future__ import annotations
 
 import logging
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import cv2
+import numpy as np
 import pandas as pd
 from omegaconf import DictConfig
 
@@ -48,8 +50,10 @@ PER_FRAME_KEYS = (
 )
 
 
-def build_predictor(p: dict) -> SegmenterPredictor:
-    """The perception under test from the ``perception`` group (learned only)."""
+def build_predictor(p: dict) -> Callable[[np.ndarray], Any]:
+    """The perception under test from the ``perception`` group (learned only), as the flights
+    build it: ``runtime``, ``precision`` and the tracking ``window`` included. The CPU runtimes
+    compile for one input size, so a predictor is built for each frame size met."""
     if p.get("name") != "learned":
         raise ConfigError(
             f"perception={p.get('name')!r} is not applicable: the oracle reads the ground truth it "
@@ -57,26 +61,45 @@ def build_predictor(p: dict) -> SegmenterPredictor:
             "perception.yolo_weights=best.pt (and optionally perception.splitter_checkpoint=X.ckpt)."
         )
     from nser.perception.learned import _checkpoint
-    from nser.perception.yolo import YoloSegmenter, refine_kwargs
 
-    device = str(p.get("device", "cpu"))
-    seg = YoloSegmenter(
-        _checkpoint(p.get("yolo_weights"), "yolo_weights", "yolo_sim"),
-        imgsz=int(p.get("imgsz", 320)),
-        conf=float(p.get("conf", 0.75)),
-        device=device,
-        **refine_kwargs(p.get("mask_refine")),
-    )
-    splitter = None
+    yolo = _checkpoint(p.get("yolo_weights"), "yolo_weights", "yolo_sim")
+    split = None
     if p.get("splitter_checkpoint"):
-        from nser.perception.splitter import SplitterPredictor
+        split = _checkpoint(p["splitter_checkpoint"], "splitter_checkpoint", "splitter_sim")
+    return _PerFrameSize(p, yolo, split)
 
-        splitter = SplitterPredictor(
-            _checkpoint(p["splitter_checkpoint"], "splitter_checkpoint", "splitter_sim"),
-            device=device,
-            mode=p.get("splitter_mode"),
-        )
-    return SegmenterPredictor(seg, splitter, float(p.get("min_car_pixels", 60)))
+
+class _PerFrameSize:
+    """A :class:`SegmenterPredictor` for each frame size (built when the size is first met)."""
+
+    def __init__(self, p: dict, yolo: str, splitter: str | None) -> None:
+        self.p, self.yolo, self.splitter = p, yolo, splitter
+        self._by_size: dict[tuple[int, int], SegmenterPredictor] = {}
+
+    def _build(self, hw: tuple[int, int]) -> SegmenterPredictor:
+        from types import SimpleNamespace
+
+        from nser.perception.learned import build_segmenter
+
+        p = self.p
+        seg = build_segmenter(self.yolo, p, SimpleNamespace(height=hw[0], width=hw[1]))
+        splitter = None
+        if self.splitter:
+            from nser.perception.splitter import SplitterPredictor
+
+            splitter = SplitterPredictor(
+                self.splitter, device=str(p.get("device", "cpu")), mode=p.get("splitter_mode")
+            )
+            splitter.set_runtime(
+                str(p.get("runtime", "torch")), str(p.get("precision", "fp32")), hw
+            )
+        return SegmenterPredictor(seg, splitter, float(p.get("min_car_pixels", 60)))
+
+    def __call__(self, rgb: np.ndarray) -> Any:
+        hw = (int(rgb.shape[0]), int(rgb.shape[1]))
+        if hw not in self._by_size:
+            self._by_size[hw] = self._build(hw)
+        return self._by_size[hw](rgb)
 
 
 def subsample(items: list, max_frames: int | None) -> list:

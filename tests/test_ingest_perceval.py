@@ -683,3 +683,44 @@ def test_perceval_job_scores_an_untrained_yolo_and_refuses_the_oracle(
     assert s["mask_frames"] == len(POSES) - 1  # one COCO frame has a box only
     sheet = cv2.imread(s["worst_frames_png"])
     assert sheet is not None and sheet.shape[0] > 200
+
+
+def test_perceval_builds_the_configured_runtime_for_each_frame_size(tmp_path, monkeypatch):
+    """perception.runtime / precision / window reach the segmenter and the splitter (they were
+    once ignored: an OpenVINO run scored torch), built once for each frame size met."""
+    import nser.perception.learned as learned
+    import nser.perception.splitter as splitter_mod
+    from nser.perceval import build_predictor
+
+    built, runtimes = [], []
+
+    def fake_segmenter(weights, cfg, intr):
+        built.append((cfg["runtime"], cfg["precision"], intr.height, intr.width))
+        return lambda rgb: None  # finds nothing
+
+    class FakeSplitter:
+        def __init__(self, path, device="cpu", mode=None):
+            pass
+
+        def set_runtime(self, runtime, precision, hw):
+            runtimes.append((runtime, precision, hw))
+            return self
+
+    monkeypatch.setattr(learned, "build_segmenter", fake_segmenter)
+    monkeypatch.setattr(splitter_mod, "SplitterPredictor", FakeSplitter)
+    files = {k: tmp_path / f"{k}.bin" for k in ("yolo", "split")}
+    for f in files.values():
+        f.write_bytes(b"x")
+    predictor = build_predictor(
+        {
+            "name": "learned",
+            "yolo_weights": str(files["yolo"]),
+            "splitter_checkpoint": str(files["split"]),
+            "runtime": "openvino",
+            "precision": "bf16",
+        }
+    )
+    for hw in ((36, 64), (36, 64), (90, 160)):
+        assert predictor(np.zeros((*hw, 3), np.uint8)) is None
+    assert built == [("openvino", "bf16", 36, 64), ("openvino", "bf16", 90, 160)]
+    assert runtimes == [("openvino", "bf16", (36, 64)), ("openvino", "bf16", (90, 160))]
