@@ -70,36 +70,31 @@ def build_predictor(p: dict) -> Callable[[np.ndarray], Any]:
 
 
 class _PerFrameSize:
-    """A :class:`SegmenterPredictor` for each frame size (built when the size is first met)."""
+    """A :class:`SegmenterPredictor` for each frame size where the perception depends on it
+    (a CPU runtime's fixed input, the tracking window's side); one for all sizes otherwise."""
 
     def __init__(self, p: dict, yolo: str, splitter: str | None) -> None:
         self.p, self.yolo, self.splitter = p, yolo, splitter
-        self._by_size: dict[tuple[int, int], SegmenterPredictor] = {}
+        self.by_size = str(p.get("runtime", "torch")) != "torch" or bool(
+            (p.get("window") or {}).get("enabled", False)
+        )
+        self._built: dict[tuple[int, int] | None, SegmenterPredictor] = {}
 
     def _build(self, hw: tuple[int, int]) -> SegmenterPredictor:
         from types import SimpleNamespace
 
-        from nser.perception.learned import build_segmenter
+        from nser.perception.learned import build_segmenter, build_splitter
 
-        p = self.p
-        seg = build_segmenter(self.yolo, p, SimpleNamespace(height=hw[0], width=hw[1]))
-        splitter = None
-        if self.splitter:
-            from nser.perception.splitter import SplitterPredictor
-
-            splitter = SplitterPredictor(
-                self.splitter, device=str(p.get("device", "cpu")), mode=p.get("splitter_mode")
-            )
-            splitter.set_runtime(
-                str(p.get("runtime", "torch")), str(p.get("precision", "fp32")), hw
-            )
-        return SegmenterPredictor(seg, splitter, float(p.get("min_car_pixels", 60)))
+        seg = build_segmenter(self.yolo, self.p, SimpleNamespace(height=hw[0], width=hw[1]))
+        splitter = build_splitter(self.splitter, self.p, hw) if self.splitter else None
+        return SegmenterPredictor(seg, splitter, float(self.p.get("min_car_pixels", 60)))
 
     def __call__(self, rgb: np.ndarray) -> Any:
         hw = (int(rgb.shape[0]), int(rgb.shape[1]))
-        if hw not in self._by_size:
-            self._by_size[hw] = self._build(hw)
-        return self._by_size[hw](rgb)
+        key = hw if self.by_size else None
+        if key not in self._built:
+            self._built[key] = self._build(hw)
+        return self._built[key](rgb)
 
 
 def subsample(items: list, max_frames: int | None) -> list:

@@ -695,7 +695,7 @@ def test_perceval_builds_the_configured_runtime_for_each_frame_size(tmp_path, mo
     built, runtimes = [], []
 
     def fake_segmenter(weights, cfg, intr):
-        built.append((cfg["runtime"], cfg["precision"], intr.height, intr.width))
+        built.append((cfg["runtime"], cfg.get("precision"), intr.height, intr.width))
         return lambda rgb: None  # finds nothing
 
     class FakeSplitter:
@@ -724,3 +724,10 @@ def test_perceval_builds_the_configured_runtime_for_each_frame_size(tmp_path, mo
         assert predictor(np.zeros((*hw, 3), np.uint8)) is None
     assert built == [("openvino", "bf16", 36, 64), ("openvino", "bf16", 90, 160)]
     assert runtimes == [("openvino", "bf16", (36, 64)), ("openvino", "bf16", (90, 160))]
+    built.clear()
+    torch_predictor = build_predictor(
+        {"name": "learned", "yolo_weights": str(files["yolo"]), "runtime": "torch"}
+    )
+    for hw in ((36, 64), (90, 160)):
+        assert torch_predictor(np.zeros((*hw, 3), np.uint8)) is None
+    assert len(built) == 1  # torch takes any size: one perception for all frames

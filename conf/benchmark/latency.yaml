@@ -2,7 +2,8 @@
 mode: latency
 # evaluators: <base>[_window|_winograd][_onnx|_openvino][_bf16|_int8] (nser.app.perf.SPECS): _window = YOLO on
 # the tracking window; _winograd = a student in torch fp32, its 3×3 convolutions by Winograd F(4×4, 3×3);
-# _onnx = onnxruntime, _openvino = OpenVINO (the `openvino` extra); _bf16 = torch autocast or OpenVINO's bf16 hint; _int8 = the student statically quantised, calibrated on twin frames
+# _onnx = onnxruntime, _openvino = OpenVINO (the `openvino` extra); _bf16 = torch autocast or OpenVINO's bf16
+# hint; _int8 = the student statically quantised, calibrated on twin frames
 evaluators: [teacher_full, teacher_roi, teacher_oracle, student, student_fast, student_onnx, student_fast_onnx,
              student_winograd,
              teacher_full_bf16, teacher_roi_bf16, student_bf16, student_fast_bf16,

@@ -194,10 +194,8 @@ class CpuNet:
             self.input_names = [i.get_any_name() for i in compiled.inputs]
 
     def run(self, *arrays: np.ndarray) -> np.ndarray:
-        if self.takes_rgb:
-            self._request.infer([np.ascontiguousarray(a, np.uint8) for a in arrays])
-            return np.array(self._request.get_output_tensor(0).data)
-        xs = [np.ascontiguousarray(a, np.float32) for a in arrays]
+        dtype = np.uint8 if self.takes_rgb else np.float32
+        xs = [np.ascontiguousarray(a, dtype) for a in arrays]
         if self.runtime == "onnx":
             return self._session.run(None, dict(zip(self.input_names, xs, strict=True)))[0]
         self._request.infer(xs)

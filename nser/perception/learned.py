@@ -44,15 +44,10 @@ class LearnedPerception:
 
     @classmethod
     def from_config(cls, cfg: Mapping[str, Any], intr: Intrinsics) -> LearnedPerception:
-        from nser.perception.splitter import SplitterPredictor
-
         yolo = _checkpoint(cfg.get("yolo_weights"), "yolo_weights", "yolo_sim")
         split = _checkpoint(cfg.get("splitter_checkpoint"), "splitter_checkpoint", "splitter_sim")
-        device = str(cfg.get("device", "cpu"))
-        runtime, precision = str(cfg.get("runtime", "torch")), str(cfg.get("precision", "fp32"))
         seg = build_segmenter(yolo, cfg, intr)
-        sp = SplitterPredictor(split, device=device, mode=cfg.get("splitter_mode"))
-        sp.set_runtime(runtime, precision, (intr.height, intr.width))
+        sp = build_splitter(split, cfg, (int(intr.height), int(intr.width)))
         return cls(seg, sp, intr.width, float(cfg.get("min_car_pixels", MIN_CAR_PIXELS)))
 
     def reset(self) -> None:
@@ -72,6 +67,19 @@ class LearnedPerception:
             return PerceptionResult(None, part, confidence=seg.confidence)
         self._prev = kp.points
         return PerceptionResult(kp.points, part, str(kp.rule.value), seg.confidence)
+
+
+def build_splitter(checkpoint: str, cfg: Mapping[str, Any], frame_hw: tuple[int, int]):
+    """The mask splitter of a ``perception`` config under its ``runtime`` / ``precision``
+    (the CPU runtimes compile for ``frame_hw`` where the splitter runs on the whole frame)."""
+    from nser.perception.splitter import SplitterPredictor
+
+    sp = SplitterPredictor(
+        checkpoint, device=str(cfg.get("device", "cpu")), mode=cfg.get("splitter_mode")
+    )
+    return sp.set_runtime(
+        str(cfg.get("runtime", "torch")), str(cfg.get("precision", "fp32")), frame_hw
+    )
 
 
 def build_segmenter(weights: str | None, cfg: Mapping[str, Any], intr: Intrinsics):
