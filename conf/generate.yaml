@@ -40,6 +40,10 @@ generate:
     disturbance:           # DART: train runs fly the teacher's command + noise, frames keep its
       std: [0, 0, 0]       #   clean label (PCMD % per axis roll, pitch, yaw; 0 = off)
       hold_steps: 5        #   a new draw every n control steps (0.33 s): the drone really drifts
+    dagger:                # DAgger: a student flies, mixed with the teacher; frames keep the teacher's label
+      student: null        #   student checkpoint (.ckpt) that flies; null = teacher flights
+      beta: 0.3            #   probability that a block is flown by the teacher
+      hold_steps: 5        #   control steps a block lasts
 
 hydra:
   run:

@@ -15,6 +15,7 @@ pipeline:
     teacher_flights: []
     label: []
     train_student: []
+    dagger: ["dagger.rounds=${pipeline.dagger_rounds}"]
     shifted_flights: ["generate.teacher.runs_per_pose=${pipeline.shifted_runs_per_pose.${pipeline.preset}}"]
     label_shifted: []
     finetune: []
@@ -30,6 +31,7 @@ pipeline:
     quick: 2             #   flights (paper: 80 real runs beside 240 sim ones, a third); their
     default: 2           #   train runs fly with DART noise, the val runs clean; the student's
     paper: 10            #   fine-tuning splits all of them by run
+  dagger_rounds: 2     # DAgger rounds of the student (nser.dagger; docs/student.md); 0: the student as trained
   common: []           # overrides given to every stage, e.g. "pipeline.common=['camera.width=320']"
   report: true         # write report.md / report.html at the end
   keep_going: true     # a failed stage skips what needs it; the rest runs, the report is written, exit 1

@@ -21,7 +21,7 @@ import numpy as np
 from omegaconf import DictConfig
 
 from nser.app.job import cli, parallel, to_container
-from nser.core.errors import ConfigError
+from nser.core.errors import ConfigError, DataError
 from nser.core.io import atomic_dir, remove_stale_temporaries
 from nser.core.resume import config_key, identify_files, without_unkeyed
 from nser.data.runs import (
@@ -32,6 +32,7 @@ from nser.data.runs import (
     spec_hash,
     write_dataset_yaml,
 )
+from nser.flight.dagger import DaggerConfig, DaggerPilot
 from nser.flight.disturbance import CommandDisturbance, DisturbanceConfig
 from nser.sim.drone import DroneParams, DroneState, KinematicDrone
 from nser.sim.textures import CARPET_STYLES
@@ -51,6 +52,22 @@ def teacher_specs(g: Mapping, t: Mapping) -> list[dict]:
     specs = []
     n, n_val = int(t["runs_per_pose"]), int(t.get("val_runs_per_pose", 0))
     dist = DisturbanceConfig.from_config(t.get("disturbance"))
+    dagger = DaggerConfig.from_config(t.get("dagger"))
+    if dagger.active:
+        from nser.deploy.runtime import file_key
+
+        if not Path(str(dagger.student)).is_file():
+            raise DataError(
+                f"generate.teacher.dagger.student={dagger.student} does not exist; give the "
+                "best_checkpoint of a student trained with `python -m nser.train "
+                "experiment=student_pretrain_sim` (its summary.json), or null for teacher flights."
+            )
+        dagger_spec = {
+            "student": str(dagger.student),
+            "student_key": file_key(dagger.student),  # a new student makes new runs
+            "beta": dagger.beta,
+            "hold_steps": dagger.hold_steps,
+        }
     every = int(t.get("record_every", 1))  # (types and ranges: nser.app.schema, at job start)
     for pose in t["poses"]:
         for k in range(n):
@@ -71,6 +88,8 @@ def teacher_specs(g: Mapping, t: Mapping) -> list[dict]:
                 spec["disturbance"] = {"std": list(dist.std), "hold_steps": dist.hold_steps}
             if every != 1:  # (as above: runs recording every frame keep their hashes)
                 spec["record_every"] = every
+            if dagger.active:  # train and val runs alike: the val split scores the same states
+                spec["dagger"] = dagger_spec
             specs.append(spec)
     return specs
 
@@ -211,7 +230,8 @@ _GOALS: dict[tuple, np.ndarray] = {}
 
 
 def _teacher_flight(spec: dict, twin: Twin, cfg: dict, writer: RunWriter) -> dict:
-    """A closed-loop teacher flight from a start pose; every processed frame and command recorded."""
+    """A closed-loop teacher flight from a start pose; every processed frame and command recorded
+    (with ``spec["dagger"]``: flown by the teacher–student mixture, :mod:`nser.flight.dagger`)."""
     from nser.flight.backends import TwinBackend
     from nser.flight.controllers import TeacherController, build_perception
     from nser.flight.goal import capture_goal
@@ -250,9 +270,14 @@ def _teacher_flight(spec: dict, twin: Twin, cfg: dict, writer: RunWriter) -> dic
         writer.add(fr.rgb, fr.part, r)
 
     dist = DisturbanceConfig.from_config(spec.get("disturbance"))
+    noise = CommandDisturbance(dist, spec["seed"] + 1) if dist.active else None
+    pilot, disturbance = ctrl, noise
+    if spec.get("dagger"):
+        pilot = _dagger_pilot(ctrl, spec["dagger"], twin, spec["seed"] + 2)
+        disturbance = pilot.sent if noise is None else lambda p: noise(pilot.sent(p))
     res = fly(
         backend,
-        ctrl,
+        pilot,
         goal,
         flight,
         spec["pose"],
@@ -260,7 +285,7 @@ def _teacher_flight(spec: dict, twin: Twin, cfg: dict, writer: RunWriter) -> dic
         FlightOptions(
             on_frame=record,
             record_rgb=True,
-            disturbance=CommandDisturbance(dist, spec["seed"] + 1) if dist.active else None,
+            disturbance=disturbance,
             record_every=int(spec.get("record_every", 1)),
         ),
     )
@@ -273,6 +298,23 @@ def _teacher_flight(spec: dict, twin: Twin, cfg: dict, writer: RunWriter) -> dic
         "perception": cfg["perception"]["name"],
         "dynamics": res.dynamics,  # the run's drone response and command latency
     }
+
+
+_STUDENTS: dict[str, Any] = {}
+
+
+def _dagger_pilot(teacher: Any, d: dict, twin: Twin, seed: int) -> DaggerPilot:
+    """The teacher–student mixture of a DAgger run; the student in fp32 torch (exact and
+    deterministic), loaded once per worker."""
+    from nser.flight.student_controller import StudentController
+
+    key = d["student_key"]
+    if key not in _STUDENTS:
+        _STUDENTS[key] = StudentController.from_config(
+            {"checkpoint": d["student"], "runtime": "torch", "precision": "fp32"}, twin.intr
+        )
+    cfg = DaggerConfig(d["student"], float(d["beta"]), int(d["hold_steps"]))
+    return DaggerPilot(teacher, _STUDENTS[key], cfg, seed)
 
 
 def generate_run(

@@ -143,7 +143,7 @@ def _seeds(value: Any) -> list[int | None]:
 def _seed_args(stage: Any, seed: int | None) -> list[str]:
     """The overrides that make a training stage use ``seed`` (null: none). Seed 0 is every
     training config's default, so its stages are those of a run without pipeline.seeds."""
-    if seed is None or stage.job != "train":
+    if seed is None or stage.job not in ("train", "dagger"):
         return []
     args = [f"seed={seed}"]
     if stage.name == "train_yolo" and seed != 0:  # ultralytics' seed (yolo.seed, default 0)

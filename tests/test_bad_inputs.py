@@ -293,9 +293,15 @@ def test_every_shipped_configuration_is_valid(tmp_path, monkeypatch):
     combos += [("generate", ["controller=teacher", "sim=twin_shifted", "perception=learned"])]
     combos += [
         ("train", [f"experiment={e}"])
-        for e in ("yolo_sim", "splitter_sim", "student_pretrain_sim", "student_finetune_real")
+        for e in (
+            "yolo_sim",
+            "splitter_sim",
+            "student_pretrain_sim",
+            "student_finetune_real",
+            "student_dagger",
+        )
     ]
-    combos += [("annotate", []), ("benchmark", []), ("export", []), ("merge", [])]
+    combos += [("annotate", []), ("benchmark", []), ("export", []), ("merge", []), ("dagger", [])]
     for job, ov in combos:
         c = OmegaConf.to_container(compose_job(job, *ov), resolve=True, throw_on_missing=False)
         assert problems(c) == [], (job, ov)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import pandas as pd
 import pytest
@@ -179,6 +180,78 @@ def test_student_pretrain_finetune_and_fly(labels, tmp_path):
     df = pd.read_csv(fl / "flight.csv")
     assert df[["cmd_roll", "cmd_pitch", "cmd_yaw"]].abs().max().max() <= 100
     assert df["error_px"].notna().any()  # the oracle monitor measured the image error
+
+
+def test_dagger_round_flies_the_student_labels_and_retrains(labels, tmp_path):
+    """nser.dagger: the student flies (the teacher by blocks), the teacher's commands are the
+    labels, the next student trains on both tables; a second call is all cached."""
+    pre = tmp_path / "pre"
+    res = run_job(
+        "train",
+        "experiment=student_pretrain_sim",
+        f"data.labels=[{labels}]",
+        "trainer.max_epochs=1",
+        *STUDENT,
+        f"hydra.run.dir={pre}",
+    )
+    assert res.returncode == 0, res.stderr[-3000:]
+    ckpt = json.loads((pre / "summary.json").read_text())["best_checkpoint"]
+    out = tmp_path / "dagger"
+    args = [
+        "dagger",
+        f"dagger.student={ckpt}",
+        f"dagger.labels=[{labels}]",
+        "dagger.runs_per_pose=2",
+        "dagger.beta=0.5",
+        "preset=quick",  # forwarded to the three jobs, as are the ++ overrides
+        "++camera.width=160",
+        "++camera.height=90",
+        "++generate.teacher.poses=[left]",
+        "++flight.termination.timeout_s=20",
+        "++trainer.max_epochs=1",
+        *[f"++{a}" for a in STUDENT],
+        f"hydra.run.dir={out}",
+    ]
+    res = run_job(*args)
+    assert res.returncode == 0, res.stderr[-3000:]
+    s = json.loads((out / "summary.json").read_text())
+    (r,) = s["rounds"]
+    assert s["best_checkpoint"] == r["best_checkpoint"] != ckpt
+    assert s["labels"] == [str(labels), r["labels_csv"]] and r["flights"] == 2
+    run = next((Path(r["flights_dir"]) / "runs").iterdir())
+    meta = json.loads((run / "meta.json").read_text())
+    assert meta["spec"]["dagger"]["student"] == ckpt and meta["spec"]["seed"] != 0
+    df = pd.read_csv(run / "frames.csv")
+    sent = df[["sent_roll", "sent_pitch", "sent_yaw"]].to_numpy()
+    assert (sent != df[["cmd_roll", "cmd_pitch", "cmd_yaw"]].to_numpy()).any(axis=1).any()
+    tr = json.loads((Path(r["train_dir"]) / "summary.json").read_text())
+    assert tr["init_checkpoint"] == ckpt
+    again = run_job(*args)
+    assert again.returncode == 0 and again.stderr.count("cached") >= 3, again.stderr[-2000:]
+    # no rounds: the student as given (what pipeline.dagger_rounds=0 evaluates)
+    zero = run_job(*args[:-1], "dagger.rounds=0", f"hydra.run.dir={tmp_path / 'zero'}")
+    assert zero.returncode == 0, zero.stderr[-2000:]
+    z = json.loads((tmp_path / "zero" / "summary.json").read_text())
+    assert z["best_checkpoint"] == ckpt and z["rounds"] == []
+
+
+def test_dagger_refuses_a_missing_student_or_labels(tmp_path, labels):
+    res = run_job(
+        "dagger",
+        "dagger.student=none.ckpt",
+        f"dagger.labels=[{labels}]",
+        f"hydra.run.dir={tmp_path / 'a'}",
+    )
+    assert res.returncode == 2 and "dagger.student=none.ckpt" in res.stderr
+    ck = tmp_path / "s.ckpt"
+    ck.write_bytes(b"x")
+    res = run_job(
+        "dagger",
+        f"dagger.student={ck}",
+        "dagger.labels=[no.csv]",
+        f"hydra.run.dir={tmp_path / 'b'}",
+    )
+    assert res.returncode == 2 and "no.csv" in res.stderr and "Traceback" not in res.stderr
 
 
 def test_finetune_without_real_data_explains_how_to_get_it(tmp_path):

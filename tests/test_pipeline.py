@@ -26,6 +26,7 @@ def test_closure_adds_what_stages_need_in_order():
         "teacher_flights",
         "label",
         "train_student",
+        "dagger",
         "shifted_flights",
         "label_shifted",
         "finetune",

@@ -223,6 +223,15 @@ RULES: dict[str, Rule] = {
     "generate.teacher.record_every": POSITIVE_INT,
     "generate.teacher.disturbance.std": ListOf(Real(0, 100), length=3),
     "generate.teacher.disturbance.hold_steps": POSITIVE_INT,
+    "generate.teacher.dagger.beta": Real(0, 1),
+    "generate.teacher.dagger.hold_steps": POSITIVE_INT,
+    "dagger.rounds": COUNT,
+    "dagger.runs_per_pose": POSITIVE_INT,
+    "dagger.val_runs_per_pose": COUNT,
+    "dagger.beta": Real(0, 1),
+    "dagger.hold_steps": POSITIVE_INT,
+    "dagger.gimbals": ListOf(GIMBAL),
+    "dagger.seed": COUNT,
     # label
     "label.name": STR,
     "label.source": Rule(("str", "list"), nullable=True, min_len=1, item=STR),
@@ -305,12 +314,10 @@ def _check_far_near(cfg: Mapping) -> Iterator[str]:
 
 
 def _check_val_runs(cfg: Mapping) -> Iterator[str]:
-    n, v = (
-        _get(cfg, "generate.teacher.runs_per_pose"),
-        _get(cfg, "generate.teacher.val_runs_per_pose"),
-    )
-    if _is_int(n) and _is_int(v) and v > n:
-        yield f"generate.teacher.val_runs_per_pose={v} must be at most generate.teacher.runs_per_pose={n}"
+    for p in ("generate.teacher", "dagger"):
+        n, v = _get(cfg, f"{p}.runs_per_pose"), _get(cfg, f"{p}.val_runs_per_pose")
+        if _is_int(n) and _is_int(v) and v > n:
+            yield f"{p}.val_runs_per_pose={v} must be at most {p}.runs_per_pose={n}"
 
 
 def _check_poses(cfg: Mapping) -> Iterator[str]:

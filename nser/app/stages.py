@@ -58,6 +58,11 @@ def _no_bpy() -> str | None:
     return None if has_bpy() else "Blender's bpy is not installed (docs/second_renderer.md)"
 
 
+def _labels(o: Outputs) -> list[str]:
+    """The sim labels the student was trained on: the teacher flights' and the DAgger rounds'."""
+    return [str(f) for f in o["dagger"]["labels"]]
+
+
 def _eval_student(o: Outputs, student: str, sim: str) -> list[str]:
     return [f"sim={sim}", "controller=student", f"ckpt={_best(o, student)}"]
 
@@ -115,6 +120,17 @@ STAGES: tuple[Stage, ...] = (
         "the student pretrained on teacher labels (sim)",
     ),
     Stage(
+        "dagger",
+        "dagger",
+        ("train_student", "label", "goal"),
+        lambda o: [
+            f"dagger.student={_best(o, 'train_student')}",
+            f"dagger.labels=[{_dir(o, 'label')}/labels.csv]",
+            f"dagger.goal_file={_dir(o, 'goal')}/goal.json",
+        ],
+        "DAgger rounds: the student flies, the teacher labels, the student retrained (0 rounds: as trained)",
+    ),
+    Stage(
         "shifted_flights",
         "generate",
         (),
@@ -131,13 +147,13 @@ STAGES: tuple[Stage, ...] = (
     Stage(
         "finetune",
         "train",
-        ("train_student", "label_shifted", "label"),
+        ("dagger", "label_shifted"),
         lambda o: [
             "experiment=student_finetune_real",
-            # the shifted labels plus the sim ones the student was pretrained on (rehearsal: on
+            # the shifted labels plus the sim ones the student was trained on (rehearsal: on
             # the shifted ones alone it forgot how to leave the front poses; README)
-            f"data.labels=[{_dir(o, 'label_shifted')}/labels.csv,{_dir(o, 'label')}/labels.csv]",
-            f"init_checkpoint={_best(o, 'train_student')}",
+            f"data.labels=[{','.join([_dir(o, 'label_shifted') + '/labels.csv', *_labels(o)])}]",
+            f"init_checkpoint={_best(o, 'dagger')}",
         ],
         "the student fine-tuned on the shifted domain (with the sim labels rehearsed)",
     ),
@@ -163,15 +179,15 @@ STAGES: tuple[Stage, ...] = (
     Stage(
         "eval_student",
         "evaluate",
-        ("train_student",),
-        lambda o: _eval_student(o, "train_student", "twin"),
+        ("dagger",),
+        lambda o: _eval_student(o, "dagger", "twin"),
         "8-pose suite: the student (sim)",
     ),
     Stage(
         "eval_shifted_zero_shot",
         "evaluate",
-        ("train_student",),
-        lambda o: _eval_student(o, "train_student", "twin_shifted"),
+        ("dagger",),
+        lambda o: _eval_student(o, "dagger", "twin_shifted"),
         "8-pose suite in the shifted twin: the sim student, zero-shot",
     ),
     Stage(

@@ -56,6 +56,15 @@ def _perception(outputs: Mapping[str, Mapping[str, Any]]) -> list[str]:
             f"(roll {_fmt(m.get('val/mae_pcmd_roll'), 2)}, pitch {_fmt(m.get('val/mae_pcmd_pitch'), 2)}, "
             f"yaw {_fmt(m.get('val/mae_pcmd_yaw'), 2)}) after {st.get('epochs')} epochs."
         )
+    dg = outputs.get("dagger")
+    if dg and dg.get("rounds"):
+        rounds = dg["rounds"]
+        frames = sum(int(r.get("labelled") or 0) for r in rounds)
+        lines.append(
+            f"- DAgger: {len(rounds)} round(s), {frames} frames of flights the student flew "
+            "(the teacher by blocks), labelled by the teacher; the student evaluated below is "
+            "the last round's."
+        )
     return lines
 
 
