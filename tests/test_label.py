@@ -226,8 +226,11 @@ def test_dagger_round_flies_the_student_labels_and_retrains(labels, tmp_path):
     assert (sent != df[["cmd_roll", "cmd_pitch", "cmd_yaw"]].to_numpy()).any(axis=1).any()
     tr = json.loads((Path(r["train_dir"]) / "summary.json").read_text())
     assert tr["init_checkpoint"] == ckpt
+    steps = sorted(out.glob("round1-*/summary.json"))
+    stamps = [f.stat().st_mtime_ns for f in steps]
     again = run_job(*args)
-    assert again.returncode == 0 and again.stderr.count("cached") >= 3, again.stderr[-2000:]
+    assert again.returncode == 0, again.stderr[-2000:]
+    assert len(steps) == 3 and [f.stat().st_mtime_ns for f in steps] == stamps  # all cached
     # no rounds: the student as given (what pipeline.dagger_rounds=0 evaluates)
     zero = run_job(*args[:-1], "dagger.rounds=0", f"hydra.run.dir={tmp_path / 'zero'}")
     assert zero.returncode == 0, zero.stderr[-2000:]
