@@ -301,7 +301,8 @@ def write_seeds_report(out: Path, by_seed: dict[int | None, dict[str, dict]]) ->
     text = [
         f"# Over training seeds {sorted(docs)}",
         "",
-        "Each seed trains the learned parts (YOLO, splitter, student, fine-tuning) anew and "
+        "Each seed trains the learned parts (YOLO, splitter, student and its DAgger rounds, "
+        "fine-tuning) anew and "
         "evaluates them; the data, the goal and the oracle teacher are the same for every seed. "
         "sd: sample standard deviation over seeds (the spread of training); each evaluation's "
         "own 95 % intervals over flights are in its report_seed<S>.md.",
