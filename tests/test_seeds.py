@@ -42,6 +42,17 @@ def test_seeds_summary_and_table() -> None:
     assert "| Student | mean ± sd (3) | **95.0 ± 5.0** | **95.0 ± 5.0** | **16.0 ± 2.0** |" in text
 
 
+def test_seeds_table_shows_each_seeds_interval_over_flights() -> None:
+    docs = {s: {"Student": _doc(1.0, 14.0 + s)} for s in (0, 1)}
+    docs[0]["Student"]["mean"] |= {"error_px_ci95": [13.5, 14.5], "success_rate_ci95": [0.95, 1.0]}
+    s = seeds_summary(docs)
+    assert s["Student"]["error_px"]["per_seed_ci95"] == {0: [13.5, 14.5], 1: None}
+    text = seeds_table(s)
+    assert "| Student | 0 | 100.0 [95.0, 100.0] | 100.0 | 14.0 [13.5, 14.5] |" in text
+    assert "| Student | 1 | 100.0 | 100.0 | 15.0 |" in text  # no interval recorded
+    assert "| Student | 0 | 100.0 | 100.0 | 14.0 |" in seeds_table(s, intervals=False)
+
+
 def test_pipeline_seed_options() -> None:
     assert _seeds(None) == [None] and _seeds([0, 1, 2]) == [0, 1, 2]
     for bad in ([], [0, 0], [-1], ["a"], [True]):

@@ -46,7 +46,8 @@ def seeds_summary(by_seed: Mapping[int, Mapping[str, Mapping]]) -> dict[str, dic
         entry: dict[str, Any] = {"seeds": list(docs)}
         for key, *_ in SEED_METRICS:
             per = {s: d["mean"].get(key) for s, d in docs.items()}
-            entry[key] = {"per_seed": per, **across_seeds(list(per.values()))}
+            ci = {s: d["mean"].get(f"{key}_ci95") for s, d in docs.items()}
+            entry[key] = {"per_seed": per, "per_seed_ci95": ci, **across_seeds(list(per.values()))}
         out[method] = entry
     return out
 
@@ -55,8 +56,16 @@ def _num(x: float | None, factor: float, nd: int) -> str:
     return "–" if x is None else f"{factor * x:.{nd}f}"
 
 
-def seeds_table(summary: Mapping[str, Mapping[str, Any]]) -> str:
-    """Markdown: per method, one row per seed and a ``mean ± sd`` row."""
+def _cell(x: float | None, ci: Sequence[float] | None, factor: float, nd: int) -> str:
+    """``14.1 [13.7, 14.4]``: a seed's value and its 95 % interval over flights, when known."""
+    if x is None or not ci or any(c is None for c in ci):
+        return _num(x, factor, nd)
+    return f"{_num(x, factor, nd)} [{_num(ci[0], factor, nd)}, {_num(ci[1], factor, nd)}]"
+
+
+def seeds_table(summary: Mapping[str, Mapping[str, Any]], intervals: bool = True) -> str:
+    """Markdown: per method, one row per seed (with its 95 % intervals over flights where the
+    ``metrics.json`` has them and ``intervals``) and a ``mean ± sd`` row over seeds."""
     head = " | ".join(title for _, title, _, _ in SEED_METRICS)
     lines = [
         f"| Method | Seed | {head} |",
@@ -64,7 +73,15 @@ def seeds_table(summary: Mapping[str, Mapping[str, Any]]) -> str:
     ]
     for method, entry in summary.items():
         for s in entry["seeds"]:
-            cells = [_num(entry[k]["per_seed"][s], f, nd) for k, _, f, nd in SEED_METRICS]
+            cells = [
+                _cell(
+                    entry[k]["per_seed"][s],
+                    entry[k].get("per_seed_ci95", {}).get(s) if intervals else None,
+                    f,
+                    nd,
+                )
+                for k, _, f, nd in SEED_METRICS
+            ]
             lines.append(f"| {method} | {s} | " + " | ".join(cells) + " |")
         cells = []
         for k, _, f, nd in SEED_METRICS:
