@@ -44,7 +44,7 @@ def test_seeds_summary_and_table() -> None:
 
 def test_seeds_table_shows_each_seeds_interval_over_flights() -> None:
     docs = {s: {"Student": _doc(1.0, 14.0 + s)} for s in (0, 1)}
-    docs[0]["Student"]["mean"] |= {"error_px_ci95": [13.5, 14.5], "success_rate_ci95": [0.95, 1.0]}
+    docs[0]["Student"]["mean"] |= {"error_px_ci95": [13.5, 14.5], "success_ci95": [0.95, 1.0]}
     s = seeds_summary(docs)
     assert s["Student"]["error_px"]["per_seed_ci95"] == {0: [13.5, 14.5], 1: None}
     text = seeds_table(s)

@@ -46,7 +46,8 @@ def seeds_summary(by_seed: Mapping[int, Mapping[str, Mapping]]) -> dict[str, dic
         entry: dict[str, Any] = {"seeds": list(docs)}
         for key, *_ in SEED_METRICS:
             per = {s: d["mean"].get(key) for s, d in docs.items()}
-            ci = {s: d["mean"].get(f"{key}_ci95") for s, d in docs.items()}
+            ci_key = f"{key.removesuffix('_rate')}_ci95"  # success_rate → success_ci95
+            ci = {s: d["mean"].get(ci_key) for s, d in docs.items()}
             entry[key] = {"per_seed": per, "per_seed_ci95": ci, **across_seeds(list(per.values()))}
         out[method] = entry
     return out
