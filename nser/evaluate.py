@@ -293,8 +293,7 @@ def run(cfg: DictConfig, out: Path) -> dict:
     log.info(
         "success %s (converged %s, ended on a rule %s), error %.1f px, IoU %.3f",
         *(percent(m[f"{k}_rate"]) for k in ("success", "converged", "terminated_by_rule")),
-        m["error_px"] or float("nan"),
-        m["iou"] or float("nan"),
+        *(float("nan") if m[k] is None else m[k] for k in ("error_px", "iou")),  # 0.0 is a value
     )
     log.info(
         "controller latency in the loop: median %.1f ms, p95 %.1f ms; command delay %.0f ms mean",
