@@ -44,7 +44,9 @@ def main(ckpt: str, out: str, pattern: str, max_frames: int = 400) -> dict:
         "openvino_bf16": OnnxStudent(onnx_path, runtime="openvino", precision="bf16"),
         "torch_bf16": torch_path("bf16"),
     }
-    raw = {k: np.array([p.predict_pcmd(f, rounded=False) for f in frames]) for k, p in paths.items()}
+    raw = {
+        k: np.array([p.predict_pcmd(f, rounded=False) for f in frames]) for k, p in paths.items()
+    }
     pcmd = {k: np.array([p.predict_pcmd(f) for f in frames]) for k, p in paths.items()}
     ref_raw, ref_pcmd = raw["torch_fp32"], pcmd["torch_fp32"]
     doc = {
