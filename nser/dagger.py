@@ -13,7 +13,9 @@ passed through; where it regresses poorly there its errors compound. Each round 
 
 Each step is the job a user would run, in ``round<r>-<step>-<hash>`` under this job's folder,
 cached and resumed like the pipeline's stages; any override given to this job that is not its
-own (``preset=quick``, ``++camera.width=320``) goes to the three jobs.
+own (``preset=quick``, ``++camera.width=320``) goes to the three jobs. Each round trains the
+architecture of ``dagger.student`` (read from its checkpoint), whatever the preset's
+``model.arch``: the paper's student stays the paper's student.
 """
 
 from __future__ import annotations
@@ -64,7 +66,24 @@ def _listed(value: Any, key: str) -> list[str]:
     return [str(f) for f in items]
 
 
-def round_steps(d: dict, seed: int, r: int, student: str) -> list[tuple[str, str, list[str]]]:
+def student_arch(ckpt: str) -> str:
+    """The ``model.arch`` a student checkpoint of this project holds (DataError otherwise)."""
+    import torch
+
+    try:
+        state = torch.load(ckpt, map_location="cpu", weights_only=False)
+        return str(state["hyper_parameters"]["arch"])
+    except Exception as exc:  # noqa: BLE001 - unpickling raises many kinds
+        raise DataError(
+            f"dagger.student={ckpt} is not a student checkpoint of this project "
+            f"({type(exc).__name__}: {exc}); give the best_checkpoint of `python -m nser.train "
+            "experiment=student_pretrain_sim` (its summary.json)."
+        ) from exc
+
+
+def round_steps(
+    d: dict, seed: int, r: int, student: str, arch: str = "student_fast"
+) -> list[tuple[str, str, list[str]]]:
     """The (step, job, overrides) of round ``r``'s three steps, without what comes from the step
     before (the flights' folder, the labels so far): :func:`run` adds those as it goes."""
     return [
@@ -85,7 +104,7 @@ def round_steps(d: dict, seed: int, r: int, student: str) -> list[tuple[str, str
             ],
         ),
         ("labels", "label", ["label.progress=false"]),
-        ("train", "train", ["experiment=student_dagger", f"seed={seed}"]),
+        ("train", "train", ["experiment=student_dagger", f"seed={seed}", f"model.arch={arch}"]),
     ]
 
 
@@ -115,11 +134,12 @@ def run(cfg: DictConfig, out: Path) -> dict:
         )
     labels = _listed(d["labels"], "dagger.labels")
     rounds = int(d["rounds"])
+    arch = student_arch(student) if rounds > 0 else ""
     common = forwarded(_task_overrides())
     goal = [f"goal.file={d['goal_file']}"] if d.get("goal_file") else []
     history = []
     for r in range(1, rounds + 1):
-        flights, lab, train = round_steps(d, int(c["seed"]), r, student)
+        flights, lab, train = round_steps(d, int(c["seed"]), r, student, arch)
         f = _step(out, r, flights[0], flights[1], [*common, *flights[2]])
         lab_args = [*common, *lab[2], f"label.source={f['dir']}", *goal]
         lb = _step(out, r, lab[0], lab[1], lab_args)

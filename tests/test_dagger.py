@@ -95,3 +95,24 @@ def test_generate_specs_carry_the_student_and_refuse_a_missing_one(tmp_path):
     b = teacher_specs(g, t)
     assert a[0]["dagger"]["student_key"] != b[0]["dagger"]["student_key"]
     assert "dagger" not in teacher_specs(g, {**t, "dagger": {"student": None}})[0]
+
+
+def test_dagger_rounds_train_the_architecture_of_the_given_student(tmp_path):
+    """The paper's student stays the paper's student, whatever the preset's model.arch."""
+    import torch
+
+    from nser.dagger import round_steps, student_arch
+
+    ck = tmp_path / "s.ckpt"
+    torch.save({"hyper_parameters": {"arch": "student"}, "state_dict": {}}, ck)
+    assert student_arch(str(ck)) == "student"
+    d = {"seed": 1, "runs_per_pose": 2, "val_runs_per_pose": 1, "gimbals": [45]}
+    d |= {"beta": 0.3, "hold_steps": 5}
+    (_, job, args) = round_steps(d, 0, 2, str(ck), student_arch(str(ck)))[2]
+    assert job == "train" and "model.arch=student" in args and "seed=0" in args
+    flights = round_steps(d, 0, 2, str(ck), "student")[0][2]
+    assert "generate.seed=2" in flights and not any(a.startswith("model.") for a in flights)
+    bad = tmp_path / "bad.ckpt"
+    torch.save({"state_dict": {}}, bad)
+    with pytest.raises(DataError, match="dagger.student=.*bad.ckpt"):
+        student_arch(str(bad))
