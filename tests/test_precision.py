@@ -37,6 +37,26 @@ def test_inference_precision(monkeypatch):
         P.resolve_inference_precision("fp16", "cpu")
 
 
+def test_bf16_asked_for_on_a_cpu_that_emulates_it_is_warned_once(monkeypatch, caplog):
+    P.warn_emulated_bf16.cache_clear()
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
+    monkeypatch.setattr(P, "native_bf16_cpu", lambda: False)
+    with caplog.at_level("WARNING", logger="nser"):
+        assert P.resolve_train_precision("bf16-mixed", "cpu") == "bf16-mixed"
+        assert P.resolve_train_precision("bf16-mixed", "cpu") == "bf16-mixed"
+        assert P.resolve_inference_precision("bf16", "cpu") == "bf16"
+    warned = [r.getMessage() for r in caplog.records if "emulated" in r.getMessage()]
+    assert len(warned) == 2 and "trainer.precision=bf16-mixed" in warned[0]
+    assert "trainer.precision=auto" in warned[0]
+    P.warn_emulated_bf16.cache_clear()
+    monkeypatch.setattr(P, "native_bf16_cpu", lambda: True)
+    with caplog.at_level("WARNING", logger="nser"):
+        caplog.clear()
+        P.resolve_train_precision("bf16-mixed", "cpu")
+    assert not caplog.records
+    P.warn_emulated_bf16.cache_clear()
+
+
 def test_student_bf16_matches_fp32():
     """bf16 + channels-last gives the fp32 integer commands within one PCMD unit."""
     torch.manual_seed(0)

@@ -12,14 +12,17 @@ Training precisions are Lightning's strings (``32-true``, ``bf16-mixed``, ``16-m
 from __future__ import annotations
 
 import contextlib
+import logging
 from collections.abc import Iterator
-from functools import lru_cache
+from functools import cache, lru_cache
 
 import torch
 
 from nser.core.errors import ConfigError
 
 INFERENCE_PRECISIONS = ("auto", "fp32", "bf16")
+
+log = logging.getLogger("nser")
 
 
 @lru_cache(maxsize=1)
@@ -36,6 +39,24 @@ def native_bf16_cpu() -> bool:
     return False
 
 
+@cache
+def warn_emulated_bf16(key: str, value: str) -> bool:
+    """Warn (once per key and value) that bf16 was asked for on a CPU that emulates it: it runs,
+    but far slower than fp32 (a training step of the paper's student, batch 16 at 224², took
+    125 s in bf16 autocast against 5.4 s in fp32 on a 2-core AMD EPYC with AVX2: the
+    convolutions fall back to a reference GEMM). True when it warned."""
+    if native_bf16_cpu():
+        return False
+    log.warning(
+        "%s=%s on a CPU without native bf16 (no AMX / AVX512-BF16): bf16 is emulated here and "
+        "runs many times slower than fp32; set %s=auto to use bf16 only where it is native.",
+        key,
+        value,
+        key,
+    )
+    return True
+
+
 def _uses_cuda(accelerator: str) -> bool:
     return accelerator in ("gpu", "cuda") or (accelerator == "auto" and torch.cuda.is_available())
 
@@ -45,6 +66,8 @@ def resolve_train_precision(precision: str | int, accelerator: str = "cpu") -> s
     ``bf16-mixed`` on a CPU with native bf16, ``32-true`` otherwise."""
     value = str(precision)
     if value != "auto":
+        if value.startswith("bf16") and not _uses_cuda(str(accelerator)):
+            warn_emulated_bf16("trainer.precision", value)
         return value
     if _uses_cuda(str(accelerator)):
         return "16-mixed"
@@ -61,6 +84,8 @@ def resolve_inference_precision(precision: str, device: str = "cpu") -> str:
             "(e.g. controller.precision=fp32)."
         )
     if value != "auto":
+        if value == "bf16" and str(device).startswith("cpu"):
+            warn_emulated_bf16("precision", value)
         return value
     return "bf16" if str(device).startswith("cpu") and native_bf16_cpu() else "fp32"
 
