@@ -68,16 +68,15 @@ def _listed(value: Any, key: str) -> list[str]:
 
 def student_arch(ckpt: str) -> str:
     """The ``model.arch`` a student checkpoint of this project holds (DataError otherwise)."""
-    import torch
+    from nser.training.tasks import _read_checkpoint
 
+    state = _read_checkpoint(ckpt, key="dagger.student")
     try:
-        state = torch.load(ckpt, map_location="cpu", weights_only=False)
         return str(state["hyper_parameters"]["arch"])
-    except Exception as exc:  # noqa: BLE001 - unpickling raises many kinds
+    except (KeyError, TypeError) as exc:
         raise DataError(
-            f"dagger.student={ckpt} is not a student checkpoint of this project "
-            f"({type(exc).__name__}: {exc}); give the best_checkpoint of `python -m nser.train "
-            "experiment=student_pretrain_sim` (its summary.json)."
+            f"dagger.student={ckpt} is not a student checkpoint of this project (no {exc}); give "
+            "the best_checkpoint of `python -m nser.train experiment=student_pretrain_sim`."
         ) from exc
 
 

@@ -74,9 +74,10 @@ def resolve_train_precision(precision: str | int, accelerator: str = "cpu") -> s
     return "bf16-mixed" if native_bf16_cpu() else "32-true"
 
 
-def resolve_inference_precision(precision: str, device: str = "cpu") -> str:
+def resolve_inference_precision(precision: str, device: str = "cpu", key: str = "precision") -> str:
     """``fp32`` or ``bf16`` for running a network at batch 1; ``auto``: bf16 on a CPU with
-    native bf16 (fp32 on CUDA, where batch-1 latency is launch-bound, and elsewhere)."""
+    native bf16 (fp32 on CUDA, where batch-1 latency is launch-bound, and elsewhere); ``key``:
+    the config key named in the warning an emulated bf16 gets."""
     value = str(precision)
     if value not in INFERENCE_PRECISIONS:
         raise ConfigError(
@@ -85,7 +86,7 @@ def resolve_inference_precision(precision: str, device: str = "cpu") -> str:
         )
     if value != "auto":
         if value == "bf16" and str(device).startswith("cpu"):
-            warn_emulated_bf16("precision", value)
+            warn_emulated_bf16(key, value)
         return value
     return "bf16" if str(device).startswith("cpu") and native_bf16_cpu() else "fp32"
 

@@ -331,7 +331,7 @@ class StudentModule(L.LightningModule):
             self.inference_precision = "fp32"
             return "fp32"
         self.__dict__["_inference_net"] = None
-        chosen = resolve_inference_precision(precision, str(self.device))
+        chosen = resolve_inference_precision(precision, str(self.device), "controller.precision")
         self.set_layout(channels_last=True)
         self.inference_precision = chosen
         return chosen

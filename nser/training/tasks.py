@@ -261,22 +261,23 @@ def _check_labels(paths: list[str], real: bool) -> None:
             raise DataError(f"the label table {p} does not exist. {hint}")
 
 
-def _read_checkpoint(path: str | Path) -> dict:
-    """A torch checkpoint as a dict, or DataError (a folder, a damaged or foreign file)."""
+def _read_checkpoint(path: str | Path, key: str = "init_checkpoint") -> dict:
+    """A torch checkpoint as a dict, or DataError (a folder, a damaged or foreign file) naming
+    the config ``key`` it came from."""
     import torch
 
     p = Path(str(path))
     if p.is_dir():
-        raise DataError(f"init_checkpoint={path} is a folder; give the checkpoint file (.ckpt).")
+        raise DataError(f"{key}={path} is a folder; give the checkpoint file (.ckpt).")
     try:
         state = torch.load(str(p), map_location="cpu", weights_only=False)
     except Exception as exc:  # noqa: BLE001 - unpickling raises many kinds
         raise DataError(
-            f"init_checkpoint {path} cannot be read as a checkpoint ({type(exc).__name__}: {exc}); "
+            f"{key} {path} cannot be read as a checkpoint ({type(exc).__name__}: {exc}); "
             "give the best checkpoint of `python -m nser.train experiment=student_pretrain_sim`."
         ) from exc
     if not isinstance(state, dict):
-        raise DataError(f"init_checkpoint {path} is not a checkpoint of this project.")
+        raise DataError(f"{key} {path} is not a checkpoint of this project.")
     return state
 
 
