@@ -60,7 +60,7 @@ def fly_one(cfg: dict, pose: str, k: int, flights_dir: str) -> dict:
     seed = run_seed(int(cfg["eval"]["seed"]), pose, k)
     name = flight_name(pose, k)
     video = Path(flights_dir) / f"{name}.mp4" if cfg["eval"]["video"] else None
-    opts = FlightOptions(monitor=s.monitor, video=video)
+    opts = FlightOptions(monitor=s.monitor, monitor_goal=s.monitor_goal, video=video)
     res = fly(s.backend, s.controller, s.goal, cfg["flight"], pose, seed, opts)
     df = pd.DataFrame(res.rows)
     csv = Path(flights_dir) / f"{name}.csv"

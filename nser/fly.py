@@ -36,7 +36,9 @@ def run(cfg: DictConfig, out: Path) -> dict:
             str(c["fly"]["pose"]),
             int(c["fly"]["seed"]),
             FlightOptions(
-                monitor=s.monitor, video=out / "flight.mp4" if c["fly"]["video"] else None
+                monitor=s.monitor,
+                monitor_goal=s.monitor_goal,
+                video=out / "flight.mp4" if c["fly"]["video"] else None,
             ),
         )
     finally:

@@ -222,3 +222,29 @@ def test_record_every_renders_colour_only_for_recorded_frames():
     assert [t for t, _ in recorded] == [r["t"] for r in res.rows[::3]]
     assert all(has_rgb for _, has_rgb in recorded)
     assert observed[:n] == [i % 3 == 0 for i in range(n)]  # the oracle teacher needs no colour
+
+
+@pytest.mark.slow
+def test_monitor_goal_truth_measures_arrival_against_the_oracle_goal(tmp_path):
+    """A goal whose front/back order is swapped: the controller's goal vs the oracle's own."""
+    base = ["camera.width=320", "camera.height=180", "flight.termination.timeout_s=0.5"]
+    s = build_session(_resolve(job_config("fly", *base)))
+    true_goal = s.goal.copy()
+    s.backend.close()
+    flipped = np.roll(true_goal, 2, axis=0)
+    goal_file = tmp_path / "goal.json"
+    goal_file.write_text(json.dumps({"points": flipped.tolist(), "width": 320}))
+    for which, ref in (("controller", flipped), ("truth", true_goal)):
+        cfg = _resolve(
+            job_config("fly", *base, f"goal.file={goal_file}", f"flight.monitor_goal={which}")
+        )
+        s = build_session(cfg)
+        try:
+            assert np.allclose(s.goal, flipped)
+            opts = FlightOptions(monitor=s.monitor, monitor_goal=s.monitor_goal)
+            res = fly(s.backend, s.controller, s.goal, cfg["flight"], "left", 1, opts)
+        finally:
+            s.backend.close()
+        row = res.rows[0]
+        kp = np.array([[row[f"kp_u{i}"], row[f"kp_v{i}"]] for i in range(4)])
+        assert row["error_px"] == pytest.approx(float(np.linalg.norm(ref - kp)), rel=1e-6)

@@ -38,6 +38,8 @@ from nser.models.splitter import (
     MaskSplitter,
     SplitterLoss,
     SplitterModule,
+    direction_prior,
+    front_direction,
 )
 from nser.perception.splitter import SplitterPredictor
 
@@ -121,6 +123,44 @@ def test_forward_keeps_any_input_size(shape):
         net(torch.rand(1, 3, 16, 16))
 
 
+def test_global_context_predicts_a_direction_and_keeps_any_input_size():
+    net = MaskSplitter(context="global").eval()
+    x = torch.rand(2, 4, 37, 53)
+    x[:, 3] = (x[:, 3] > 0.5).float()
+    with torch.no_grad(), one_thread():
+        logits, direction = net.forward_with_direction(x)
+        assert torch.equal(net(x), logits)
+    assert logits.shape == (2, 2, 37, 53) and direction.shape == (2, 2)
+    assert MaskSplitter().forward_with_direction(x)[1] is None
+    with pytest.raises(ConfigError, match="model.context"):
+        MaskSplitter(context="local")
+
+
+def test_front_direction_and_its_prior_point_from_back_to_front():
+    mask, target = hand_built()  # front = the left half of the square
+    want, valid = front_direction(target)
+    assert valid.tolist() == [True]
+    assert torch.allclose(want, torch.tensor([[-1.0, 0.0]]), atol=1e-6)
+    one_part = target.clone()
+    one_part[:, 1] = 0
+    assert front_direction(one_part)[1].tolist() == [False]
+    prior = direction_prior(mask, torch.tensor([[-3.0, 0.0]]), 16, 16)[0, 0]
+    assert (prior[target[0, 0] > 0] > 0).all() and (prior[target[0, 1] > 0] < 0).all()
+    assert (prior[mask[0, 0] == 0] == 0).all()
+
+
+def test_direction_term_is_zero_for_the_true_direction_and_two_for_its_opposite():
+    mask, target = hand_built()
+    logits = logits_of(target[:, 0], target[:, 1])
+    loss = SplitterLoss()
+    assert loss(logits, target, mask)["direction"].item() == 0.0  # no direction head
+    right = loss(logits, target, mask, direction=torch.tensor([[-2.0, 0.0]]))
+    wrong = loss(logits, target, mask, direction=torch.tensor([[2.0, 0.0]]))
+    assert right["direction"].item() == pytest.approx(0.0, abs=1e-6)
+    assert wrong["direction"].item() == pytest.approx(2.0, abs=1e-6)
+    assert wrong["loss"].item() == pytest.approx(right["loss"].item() + 2.0, abs=1e-5)
+
+
 # --- loss and schedule ----------------------------------------------------------------------
 
 
@@ -171,9 +211,11 @@ def test_loss_terms_react_to_each_kind_of_error():
 
 def test_schedule_ramps_from_bce_to_the_constraints():
     s = LossSchedule(warmup_epochs=4)
-    assert s.weights(0) == {"bce": 1.0, "partition": 0.0, "overlap": 0.0, "coverage": 0.0}
-    assert s.weights(2) == {"bce": 1.0, "partition": 0.5, "overlap": 0.25, "coverage": 0.25}
-    end = {"bce": 1.0, "partition": 1.0, "overlap": 0.5, "coverage": 0.5}
+    start = {"bce": 1.0, "partition": 0.0, "overlap": 0.0, "coverage": 0.0, "direction": 1.0}
+    assert s.weights(0) == start
+    mid = {"bce": 1.0, "partition": 0.5, "overlap": 0.25, "coverage": 0.25, "direction": 1.0}
+    assert s.weights(2) == mid
+    end = {"bce": 1.0, "partition": 1.0, "overlap": 0.5, "coverage": 0.5, "direction": 1.0}
     assert s.weights(4) == end and s.weights(50) == end and s.final() == end
     c = LossSchedule.from_config({"bce": [1.0, 0.5], "partition": 2, "warmup_epochs": 2})
     assert c.weights(1)["bce"] == pytest.approx(0.75) and c.weights(0)["partition"] == 2.0
@@ -366,6 +408,24 @@ def test_predictor_partitions_the_mask(trained, mode):
         assert correct > 0.7, correct
 
 
+def test_a_global_context_checkpoint_loads_with_its_context(tmp_path):
+    module = SplitterModule(input_mode="roi", roi_size=32, context="global")
+    ckpt = tmp_path / "ctx.ckpt"
+    torch.save(
+        {
+            "state_dict": module.state_dict(),
+            "hyper_parameters": dict(module.hparams),
+            "pytorch-lightning_version": L.__version__,
+        },
+        ckpt,
+    )
+    pred = SplitterPredictor(ckpt)
+    assert pred.module.net.context == "global"
+    rgb, mask, _ = synthetic_frame(np.random.default_rng(3), 60, 90)
+    out = pred.predict(rgb, mask)
+    assert np.array_equal(out > 0, mask)
+
+
 def test_predictor_errors_say_how_to_get_a_checkpoint(tmp_path):
     with pytest.raises(DataError, match="nser.train experiment=splitter_sim"):
         SplitterPredictor(tmp_path / "missing.ckpt")
@@ -377,3 +437,24 @@ def test_predictor_errors_say_how_to_get_a_checkpoint(tmp_path):
     torch.save({"state_dict": {"w": torch.zeros(1)}}, other)
     with pytest.raises(DataError, match="not a mask splitter"):
         SplitterPredictor(other)
+
+
+@pytest.mark.slow
+def test_learned_perception_with_the_true_mask_runs_the_splitter_alone(trained):
+    from nser.core.errors import DataError
+    from nser.geometry.camera import Intrinsics
+    from nser.perception.base import Observation
+    from nser.perception.learned import LearnedPerception
+
+    intr = Intrinsics(width=90, height=60, f=80.0, cx=45.0, cy=30.0)
+    cfg = {"mask_source": "truth", "splitter_checkpoint": str(trained["ckpt"]), "min_car_pixels": 4}
+    perception = LearnedPerception.from_config(cfg, intr)  # no yolo_weights needed
+    assert perception.segmenter is None
+    rgb, mask, parts = synthetic_frame(np.random.default_rng(5), 60, 90)
+    res = perception(Observation(t=0.0, rgb=rgb, part=parts))
+    assert res.keypoints is not None and res.confidence == 1.0
+    assert np.array_equal(res.part > 0, mask)  # the splitter split the twin's own mask
+    with pytest.raises(DataError, match="mask_source=yolo"):
+        perception(Observation(t=0.0, rgb=rgb))
+    with pytest.raises(ConfigError, match="perception.mask_source"):
+        LearnedPerception.from_config({**cfg, "mask_source": "sam"}, intr)

@@ -16,12 +16,14 @@ model:
   roi_size: 128
   roi_margin: 0.15
   roi_align: box              # box (frame axes) | principal (turned so the car lies lengthwise)
+  context: none               # none (the paper's U-Net) | global (a whole-car code, a front-direction head and prior)
   full_size: [180, 320]       # full mode: frames resized to [H, W] for training and inference
   schedule:                   # per-part BCE first, the constraints ramped in over warmup_epochs
     bce: 1.0
     partition: [0.0, 1.0]
     overlap: [0.0, 0.5]
     coverage: [0.0, 0.5]
+    direction: 1.0            # 1 - cos of the predicted front direction (model.context=global only)
     warmup_epochs: 5
 trainer:
   max_epochs: 15

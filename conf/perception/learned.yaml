@@ -3,6 +3,7 @@ name: learned
 yolo_weights: null          # .pt from `python -m nser.train experiment=yolo_sim` (summary.json: weights)
 splitter_checkpoint: null   # .ckpt from `python -m nser.train experiment=splitter_sim` (best_checkpoint)
 splitter_mode: null         # null = the checkpoint's (full | roi)
+mask_source: yolo           # yolo | truth (the twin's car mask, no YOLO: a flight that measures the splitter alone)
 imgsz: 320                  # YOLO inference size (as trained)
 conf: 0.75                  # confidence gate
 mask_refine: {radius: 3, eps: 1.0e-3}   # YOLO mask boundary: guided filter (radius 0: ultralytics' mask)

@@ -617,7 +617,7 @@ def time_flights(kind: str, base: Mapping[str, Any], tp: Mapping[str, Any], out:
                 cfg["flight"],
                 POSE_NAMES[i % len(POSE_NAMES)],
                 i,
-                FlightOptions(monitor=session.monitor),
+                FlightOptions(monitor=session.monitor, monitor_goal=session.monitor_goal),
             )
             wall += time.perf_counter() - t0
             statuses[res.status] = statuses.get(res.status, 0) + 1

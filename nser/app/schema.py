@@ -171,6 +171,7 @@ RULES: dict[str, Rule] = {
     "flight.termination.student_cmd_abs": Int(0, 100),
     "flight.termination.lost_timeout_s": Real(gt=0, hi=86400, what="seconds"),
     "flight.wall_timeout_s": Real(gt=0, what="wall-clock ceiling of one flight, s"),
+    "flight.monitor_goal": Choice(("controller", "truth")),
     # controller (the teacher's IBVS law and command conversion; zero gains are allowed)
     "controller.ibvs.mode": Choice(("reduced", "classical")),
     "controller.ibvs.depth_model": Choice(("ground_plane", "constant")),
@@ -195,6 +196,7 @@ RULES: dict[str, Rule] = {
     "perception.yolo_weights": Rule("str", nullable=True),
     "perception.splitter_checkpoint": Rule("str", nullable=True),
     "perception.splitter_mode": Choice(("full", "roi"), nullable=True),
+    "perception.mask_source": Choice(("yolo", "truth")),
     "perception.mask_refine.radius": Int(0, 100),
     "perception.mask_refine.eps": Real(gt=0),
     # generate

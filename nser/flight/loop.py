@@ -64,7 +64,9 @@ class FlightOptions:
     """What a flight records and how its commands are disturbed; the defaults fly a plain flight.
 
     ``monitor``: a perception (the twin's oracle) that measures the image error of any
-    controller for the metrics. ``video``: an MP4 path for the annotated flight.
+    controller for the metrics, against ``monitor_goal`` (``None``: the controller's goal; the
+    oracle's own goal features measure arrival whatever order the controller's perception gives
+    the keypoints). ``video``: an MP4 path for the annotated flight.
     ``on_frame(obs, decision, row)`` is called for every processed frame (recording);
     ``record_rgb`` makes the backend render colour even if the controller does not need it; with
     ``record_every`` = k, ``on_frame`` sees every k-th frame only (from the first), and colour a
@@ -76,6 +78,7 @@ class FlightOptions:
     """
 
     monitor: Perception | None = None
+    monitor_goal: np.ndarray | None = None
     video: Path | None = None
     on_frame: Callable[[Observation, Decision, dict], None] | None = None
     record_rgb: bool = False
@@ -104,6 +107,7 @@ def fly(
     simulated time (``delay_ms``; NaN on a wall-clock backend, where the delay is real).
     """
     monitor, disturbance = options.monitor, options.disturbance
+    reference = goal if options.monitor_goal is None else np.asarray(options.monitor_goal, float)
     latency = LatencyConfig.from_config(flight.get("latency"))
     sim_clock = backend.clock == "sim"
     if not sim_clock and latency.mode == "fixed":
@@ -154,7 +158,8 @@ def fly(
                 backend.send(sent, duration)
             mon = monitor(obs) if monitor is not None else None
             kp_m = mon.keypoints if mon is not None else d.keypoints
-            err_m = None if kp_m is None else float(np.linalg.norm((goal - kp_m).reshape(-1)))
+            ref = reference if mon is not None else goal
+            err_m = None if kp_m is None else float(np.linalg.norm((ref - kp_m).reshape(-1)))
             # the rule judges its own view of the error and the target, or the monitor's
             error_j, found = rule.judged(d, err_m, None if monitor is None else kp_m is not None)
             status = term.update(obs.t, error_j, d.pcmd, found=found)

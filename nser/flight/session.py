@@ -18,6 +18,10 @@ from nser.geometry.camera import Intrinsics
 from nser.perception import build_perception
 from nser.perception.base import Perception
 
+# what the twin's monitor measures the image error against: the controller's goal features, or
+# the oracle's own (true arrival, whatever order the controller's perception gives the keypoints)
+MONITOR_GOALS = ("controller", "truth")
+
 
 @dataclass
 class Session:
@@ -26,6 +30,7 @@ class Session:
     goal: np.ndarray
     monitor: Any
     goal_source: str
+    monitor_goal: np.ndarray | None = None  # flight.monitor_goal=truth: the oracle's goal features
 
 
 def build_backend(cfg: Mapping[str, Any]):
@@ -89,9 +94,13 @@ def build_session(cfg: Mapping[str, Any]) -> Session:
             goal, source = _twin_goal(cfg, cap, gimbal), "captured in the twin"
     altitude = float(cfg["drone"]["altitude"])
     controller = build_controller(cfg["controller"], perception, intr, goal, altitude, gimbal)
-    monitor = None
+    monitor = monitor_goal = None
     if backend.clock == "sim":
         from nser.perception.oracle import OraclePerception
 
         monitor = OraclePerception(intr.width)
-    return Session(backend, controller, goal, monitor, source)
+        which = str(cfg["flight"].get("monitor_goal", "controller"))
+        check_choice("flight.monitor_goal", which, MONITOR_GOALS)
+        if which == "truth" and perception is not None:
+            monitor_goal = capture_goal(backend, monitor, gimbal)
+    return Session(backend, controller, goal, monitor, source, monitor_goal)

@@ -24,7 +24,8 @@ from nser.core.errors import ConfigError, check_choice, check_range
 from nser.data.splitter_data import INPUT_MODES, ROI_ALIGNS
 
 CHANNELS = (32, 64, 128, 256)
-LOSS_TERMS = ("bce_front", "bce_back", "partition", "overlap", "coverage")
+LOSS_TERMS = ("bce_front", "bce_back", "partition", "overlap", "coverage", "direction")
+CONTEXTS = ("none", "global")
 
 
 class DoubleConv(nn.Sequential):
@@ -54,8 +55,10 @@ class MaskSplitter(nn.Module):
     concatenates the encoder's skip features.
     """
 
-    def __init__(self, dropout: float = 0.1) -> None:
+    def __init__(self, dropout: float = 0.1, context: str = "none") -> None:
         super().__init__()
+        check_choice("model.context", context, CONTEXTS)
+        self.context = context
         c1, c2, c3, c4 = CHANNELS
         self.inc = DoubleConv(3, c1)
         self.mask_gate = nn.Conv2d(1, c1, 3, padding=1)
@@ -68,9 +71,30 @@ class MaskSplitter(nn.Module):
         self.dec2 = DoubleConv(2 * c2, c2)
         self.up3 = nn.ConvTranspose2d(c2, c1, 2, stride=2)
         self.dec3 = DoubleConv(2 * c1, c1)
-        self.head = nn.Conv2d(c1, 2, 1)
+        if context == "global":
+            # the whole car's features (mean over the mask, max over the crop) → a global code
+            self.ctx = nn.Sequential(nn.Linear(2 * c4, c4), nn.ReLU(inplace=True))
+            self.ctx_bias = nn.Linear(c4, c4)
+            self.direction_weights = nn.Linear(c4, c4)
+            self.ctx_fuse = nn.Conv2d(c4 + 1, c4, 1)
+        self.head = nn.Conv2d(c1 + (context == "global"), 2, 1)
 
     def forward(self, x: Tensor) -> Tensor:
+        """B×4×H×W → B×2×H×W logits (front, back)."""
+        return self.forward_with_direction(x)[0]
+
+    def forward_with_direction(self, x: Tensor) -> tuple[Tensor, Tensor | None]:
+        """The logits and, with ``context="global"``, the predicted front direction (B×2).
+
+        The direction is the image-plane vector from the back part's centroid to the front's, in
+        the crop's [-1, 1] coordinates (unnormalised): a weighted sum of each bottleneck feature's
+        first moment about the car's centroid, the weights from the global code (a headlight
+        feature on the left of the car points left). From it and the mask's centroid comes the
+        *direction prior* ``(p - c) · d/|d|`` at every pixel p, which the bottleneck and the head
+        see beside the features. A U-Net alone decides each pixel from a receptive field of about
+        70 px, which tells colour regions apart but not which end of the whole car is the front;
+        the global code and the prior carry that one decision to every pixel.
+        """
         if x.ndim != 4 or x.shape[1] != 4:
             raise ValueError(f"MaskSplitter expects B×4×H×W (RGB + mask), got {tuple(x.shape)}")
         h, w = x.shape[-2:]
@@ -80,10 +104,58 @@ class MaskSplitter(nn.Module):
         x2 = self.down1(F.max_pool2d(x1, 2))
         x3 = self.down2(F.max_pool2d(x2, 2))
         x4 = self.down3(F.max_pool2d(x3, 2))
+        direction = prior = None
+        if self.context == "global":
+            m4 = F.adaptive_avg_pool2d(mask, x4.shape[-2:])
+            area = m4.sum((2, 3)).clamp_min(1e-6)
+            car = (x4 * m4).sum((2, 3)) / area
+            g = self.ctx(torch.cat([car, x4.amax((2, 3))], dim=1))
+            # where each feature lies on the car: its first moment about the mask's centroid
+            # (B×C×2); pooled features alone have lost position, and so the direction
+            xy = F.adaptive_avg_pool2d(crop_coords(h, w, mask), x4.shape[-2:])
+            c = (xy * m4).sum((2, 3), keepdim=True) / area[..., None, None]
+            moments = torch.einsum("bchw,bdhw->bcd", x4 * m4, xy - c) / area[..., None]
+            direction = torch.einsum("bc,bcd->bd", self.direction_weights(g), moments)
+            prior = direction_prior(mask, direction, h, w)
+            x4 = x4 + self.ctx_bias(g)[..., None, None]
+            x4 = self.ctx_fuse(torch.cat([x4, F.adaptive_avg_pool2d(prior, x4.shape[-2:])], 1))
         y = self.dec1(torch.cat([self.up1(x4), x3], dim=1))
         y = self.dec2(torch.cat([self.up2(y), x2], dim=1))
         y = self.dec3(torch.cat([self.up3(y), x1], dim=1))
-        return self.head(y)[..., :h, :w]
+        if prior is not None:
+            y = torch.cat([y, prior], dim=1)
+        return self.head(y)[..., :h, :w], direction
+
+
+def crop_coords(h: int, w: int, like: Tensor) -> Tensor:
+    """1×2×H×W pixel coordinates (x, y) of an h×w crop in [-1, 1], zero-padded to ``like``'s size."""
+    gy, gx = torch.meshgrid(
+        torch.linspace(-1.0, 1.0, h, device=like.device, dtype=like.dtype),
+        torch.linspace(-1.0, 1.0, w, device=like.device, dtype=like.dtype),
+        indexing="ij",
+    )
+    xy = torch.stack([gx, gy])[None]
+    return F.pad(xy, (0, like.shape[-1] - w, 0, like.shape[-2] - h))
+
+
+def direction_prior(mask: Tensor, direction: Tensor, h: int, w: int) -> Tensor:
+    """B×1×H×W signed distance along the unit ``direction`` (B×2) from the mask's centroid."""
+    xy = crop_coords(h, w, mask)
+    c = (xy * mask).sum((2, 3), keepdim=True) / mask.sum((2, 3), keepdim=True).clamp_min(1e-6)
+    u = direction / direction.norm(dim=1, keepdim=True).clamp_min(1e-6)
+    return ((xy - c) * u[..., None, None]).sum(1, keepdim=True) * mask
+
+
+def front_direction(target: Tensor) -> tuple[Tensor, Tensor]:
+    """The unit vector from the back part's centroid to the front's (B×2) in crop coordinates,
+    and which samples have both parts (B bools): the target of the direction head."""
+    h, w = target.shape[-2:]
+    xy = crop_coords(h, w, target)
+    area = target.sum((2, 3))  # B×2
+    cent = (xy[:, None] * target[:, :, None]).sum((3, 4)) / area[..., None].clamp_min(1e-6)
+    v = cent[:, 0] - cent[:, 1]
+    valid = (area > 0).all(dim=1) & (v.norm(dim=1) > 1e-4)
+    return v / v.norm(dim=1, keepdim=True).clamp_min(1e-6), valid
 
 
 Weight = float | tuple[float, float]
@@ -103,6 +175,7 @@ class LossSchedule:
     partition: Weight = (0.0, 1.0)
     overlap: Weight = (0.0, 0.5)
     coverage: Weight = (0.0, 0.5)
+    direction: Weight = 1.0
     warmup_epochs: int = 5
 
     @classmethod
@@ -131,10 +204,10 @@ class LossSchedule:
         return cls(**kw)
 
     def weights(self, epoch: float) -> dict[str, float]:
-        """The weights {bce, partition, overlap, coverage} at ``epoch`` (0-based)."""
+        """The weights {bce, partition, overlap, coverage, direction} at ``epoch`` (0-based)."""
         t = 1.0 if self.warmup_epochs <= 0 else min(max(epoch / self.warmup_epochs, 0.0), 1.0)
         out = {}
-        for key in ("bce", "partition", "overlap", "coverage"):
+        for key in ("bce", "partition", "overlap", "coverage", "direction"):
             w = getattr(self, key)
             a, b = (w, w) if isinstance(w, int | float) else w
             out[key] = float(a + (b - a) * t)
@@ -172,10 +245,13 @@ class SplitterLoss(nn.Module):
     - ``coverage``: mean (p_f + p_b)·(1 − m) (nothing claimed outside the mask) plus
       mean (1 − max(p_f, p_b))·m (no mask pixel left without a confident part). Partition alone
       is satisfied by p_f = p_b = 0.5; the second half of coverage is what rules that out.
+    - ``direction`` (only with a predicted ``direction``, i.e. ``model.context=global``):
+      1 − cos between it and :func:`front_direction` of the target, over samples with both parts.
 
-    All terms are pixel means of the same input, so their sizes compare and the schedule weights
+    All pixel terms are means of the same input, so their sizes compare and the schedule weights
     mean what they say; a perfect prediction makes the three constraint terms 0. The total is
-    ``bce·(bce_front + bce_back) + partition·partition + overlap·overlap + coverage·coverage``.
+    ``bce·(bce_front + bce_back) + partition·partition + overlap·overlap + coverage·coverage``
+    ``+ direction·direction``.
     """
 
     def forward(
@@ -184,6 +260,7 @@ class SplitterLoss(nn.Module):
         target: Tensor,
         mask: Tensor,
         weights: Mapping[str, float] | None = None,
+        direction: Tensor | None = None,
     ) -> dict[str, Tensor]:
         w = dict(weights) if weights is not None else LossSchedule().final()
         logits = logits.float()  # the terms in fp32 also under bf16/fp16 mixed precision
@@ -197,12 +274,19 @@ class SplitterLoss(nn.Module):
             "partition": ((pf + pb - m) ** 2).mean(),
             "overlap": (pf * pb).mean(),
             "coverage": ((pf + pb) * (1 - m)).mean() + ((1 - torch.maximum(pf, pb)) * m).mean(),
+            "direction": logits.new_zeros(()),
         }
+        if direction is not None:
+            want, valid = front_direction(tgt)
+            if valid.any():
+                cos = F.cosine_similarity(direction.float()[valid], want[valid], dim=1)
+                terms["direction"] = (1.0 - cos).mean()
         terms["loss"] = (
             w["bce"] * (terms["bce_front"] + terms["bce_back"])
             + w["partition"] * terms["partition"]
             + w["overlap"] * terms["overlap"]
             + w["coverage"] * terms["coverage"]
+            + w.get("direction", 0.0) * terms["direction"]
         )
         return terms
 
@@ -245,9 +329,11 @@ class SplitterModule(L.LightningModule):
         roi_margin: float = 0.15,
         full_size: list[int] | tuple[int, int] | None = None,
         roi_align: str = "box",
+        context: str = "none",
     ) -> None:
         super().__init__()
         check_choice("model.input_mode", input_mode, INPUT_MODES)
+        check_choice("model.context", context, CONTEXTS)
         check_choice("model.roi_align", roi_align, ROI_ALIGNS)
         check_range("model.dropout", dropout, 0.0, 0.9)
         check_range("model.roi_margin", roi_margin, 0.0, 2.0)
@@ -264,7 +350,7 @@ class SplitterModule(L.LightningModule):
         roi_size = int(roi_size)
         self.save_hyperparameters()
         self.schedule = LossSchedule.from_config(schedule)
-        self.net = MaskSplitter(dropout=dropout)
+        self.net = MaskSplitter(dropout=dropout, context=context)
         self.loss_fn = SplitterLoss()
         self.iou_front = BinaryJaccardIndex()
         self.iou_back = BinaryJaccardIndex()
@@ -277,8 +363,9 @@ class SplitterModule(L.LightningModule):
         return self.net(torch.cat([image, mask.to(image.dtype)], dim=1))
 
     def _terms(self, batch: Mapping[str, Tensor], weights: Mapping[str, float]):
-        logits = self(batch["image"], batch["mask"])
-        return logits, self.loss_fn(logits, batch["target"], batch["mask"], weights)
+        x = torch.cat([batch["image"], batch["mask"].to(batch["image"].dtype)], dim=1)
+        logits, direction = self.net.forward_with_direction(x)
+        return logits, self.loss_fn(logits, batch["target"], batch["mask"], weights, direction)
 
     def training_step(self, batch: Mapping[str, Tensor], batch_idx: int) -> Tensor:
         weights = self.schedule.weights(self.current_epoch)

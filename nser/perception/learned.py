@@ -10,12 +10,14 @@ from typing import Any
 
 import numpy as np
 
-from nser.core.errors import DataError
+from nser.core.errors import DataError, check_choice
 from nser.geometry.camera import Intrinsics, pixel_scale
 from nser.geometry.obb import keypoints_from_parts
 from nser.perception.base import Observation, PerceptionResult
 from nser.perception.oracle import MIN_CAR_PIXELS
 from nser.perception.yolo import refine_kwargs
+
+MASK_SOURCES = ("yolo", "truth")
 
 
 def _checkpoint(value: Any, key: str, experiment: str) -> str:
@@ -35,6 +37,9 @@ def _checkpoint(value: Any, key: str, experiment: str) -> str:
 class LearnedPerception:
     needs_rgb = True
 
+    """YOLO → mask splitter → ordered keypoints. With no ``segmenter`` (``perception.mask_source=
+    truth``) the car mask is the twin's own, so a flight measures the splitter alone."""
+
     def __init__(
         self, segmenter, splitter, width: int, min_car_pixels: float = MIN_CAR_PIXELS
     ) -> None:
@@ -44,9 +49,13 @@ class LearnedPerception:
 
     @classmethod
     def from_config(cls, cfg: Mapping[str, Any], intr: Intrinsics) -> LearnedPerception:
-        yolo = _checkpoint(cfg.get("yolo_weights"), "yolo_weights", "yolo_sim")
+        source = str(cfg.get("mask_source", "yolo"))
+        check_choice("perception.mask_source", source, MASK_SOURCES)
+        yolo = None
+        if source == "yolo":
+            yolo = _checkpoint(cfg.get("yolo_weights"), "yolo_weights", "yolo_sim")
         split = _checkpoint(cfg.get("splitter_checkpoint"), "splitter_checkpoint", "splitter_sim")
-        seg = build_segmenter(yolo, cfg, intr)
+        seg = None if yolo is None else build_segmenter(yolo, cfg, intr)
         sp = build_splitter(split, cfg, (int(intr.height), int(intr.width)))
         return cls(seg, sp, intr.width, float(cfg.get("min_car_pixels", MIN_CAR_PIXELS)))
 
@@ -55,18 +64,29 @@ class LearnedPerception:
         if hasattr(self.segmenter, "reset"):
             self.segmenter.reset()
 
+    def _mask(self, obs: Observation) -> tuple[np.ndarray | None, float]:
+        if self.segmenter is not None:
+            seg = self.segmenter(obs.rgb)
+            return (None, 0.0) if seg is None else (seg.mask, seg.confidence)
+        if obs.part is None:
+            raise DataError(
+                "perception.mask_source=truth takes the car mask from the twin's ground truth, "
+                "which this backend does not provide; use perception.mask_source=yolo."
+            )
+        return obs.part > 0, 1.0
+
     def __call__(self, obs: Observation) -> PerceptionResult:
         if obs.rgb is None:
             raise DataError("perception=learned needs RGB frames, and the backend gave none.")
-        seg = self.segmenter(obs.rgb)
-        if seg is None or int(seg.mask.sum()) < self.min_pixels:
+        mask, confidence = self._mask(obs)
+        if mask is None or int(mask.sum()) < self.min_pixels:
             return PerceptionResult(None)
-        part = self.splitter.predict(obs.rgb, seg.mask)
+        part = self.splitter.predict(obs.rgb, mask)
         kp = keypoints_from_parts(part, prev=self._prev)
         if kp is None:
-            return PerceptionResult(None, part, confidence=seg.confidence)
+            return PerceptionResult(None, part, confidence=confidence)
         self._prev = kp.points
-        return PerceptionResult(kp.points, part, str(kp.rule.value), seg.confidence)
+        return PerceptionResult(kp.points, part, str(kp.rule.value), confidence)
 
 
 def build_splitter(checkpoint: str, cfg: Mapping[str, Any], frame_hw: tuple[int, int]):
