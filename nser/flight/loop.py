@@ -107,7 +107,9 @@ def fly(
     simulated time (``delay_ms``; NaN on a wall-clock backend, where the delay is real).
     """
     monitor, disturbance = options.monitor, options.disturbance
-    reference = goal if options.monitor_goal is None else np.asarray(options.monitor_goal, float)
+    # the monitor's error is against its own goal where one is given, the controller's otherwise
+    use_own = monitor is not None and options.monitor_goal is not None
+    reference = np.asarray(options.monitor_goal, float) if use_own else goal
     latency = LatencyConfig.from_config(flight.get("latency"))
     sim_clock = backend.clock == "sim"
     if not sim_clock and latency.mode == "fixed":
@@ -158,8 +160,7 @@ def fly(
                 backend.send(sent, duration)
             mon = monitor(obs) if monitor is not None else None
             kp_m = mon.keypoints if mon is not None else d.keypoints
-            ref = reference if mon is not None else goal
-            err_m = None if kp_m is None else float(np.linalg.norm((ref - kp_m).reshape(-1)))
+            err_m = None if kp_m is None else float(np.linalg.norm((reference - kp_m).reshape(-1)))
             # the rule judges its own view of the error and the target, or the monitor's
             error_j, found = rule.judged(d, err_m, None if monitor is None else kp_m is not None)
             status = term.update(obs.t, error_j, d.pcmd, found=found)

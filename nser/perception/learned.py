@@ -35,10 +35,10 @@ def _checkpoint(value: Any, key: str, experiment: str) -> str:
 
 
 class LearnedPerception:
-    needs_rgb = True
-
     """YOLO → mask splitter → ordered keypoints. With no ``segmenter`` (``perception.mask_source=
     truth``) the car mask is the twin's own, so a flight measures the splitter alone."""
+
+    needs_rgb = True
 
     def __init__(
         self, segmenter, splitter, width: int, min_car_pixels: float = MIN_CAR_PIXELS
