@@ -13,6 +13,7 @@ import logging
 import math
 import os
 import time
+from collections import OrderedDict
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -155,19 +156,28 @@ def config_material(jobcfg: Mapping[str, Any], teacher: bool, jpeg_quality: int)
     )
 
 
-_TWINS: dict[tuple, Twin] = {}
+# Twins kept per worker. Fixed scenes need one per quality; a randomised scene is its own twin
+# for each run, and an unbounded cache held a pybullet world per run (≈ 60 MB each: 60 runs of
+# sim=twin_random grew one worker to 5.2 GB, 1.6 GB with the bound).
+MAX_TWINS = 4
+_TWINS: OrderedDict[tuple, Twin] = OrderedDict()
 
 
 def _twin(sim: dict, camera: dict, quality: str, carpet: tuple | None, distractors: int) -> Twin:
-    """One twin per (sim, camera, quality, carpet, distractors) in each worker (textures are
-    built once; a job run twice in one process with another sim or camera gets another twin)."""
+    """The twin of (sim, camera, quality, carpet, distractors) in this worker, built once and
+    kept among the last :data:`MAX_TWINS` used (textures are built once per twin); the one
+    used longest ago is closed when another is needed."""
     key = (config_key({"sim": sim, "camera": camera}), quality, carpet, distractors)
-    if key not in _TWINS:
-        s = dict(sim)
-        s["distractors"] = distractors
-        if carpet is not None:
-            s["carpet"] = {"style": carpet[0], "seed": carpet[1]}
-        _TWINS[key] = Twin(s, camera, quality=quality)
+    if key in _TWINS:
+        _TWINS.move_to_end(key)
+        return _TWINS[key]
+    while len(_TWINS) >= MAX_TWINS:
+        _TWINS.popitem(last=False)[1].close()
+    s = dict(sim)
+    s["distractors"] = distractors
+    if carpet is not None:
+        s["carpet"] = {"style": carpet[0], "seed": carpet[1]}
+    _TWINS[key] = Twin(s, camera, quality=quality)
     return _TWINS[key]
 
 

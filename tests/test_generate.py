@@ -129,3 +129,30 @@ def test_unwritable_output_folder(tmp_path):
 def test_bad_override_key_is_reported_by_hydra(tmp_path):
     res = run_job("generate", "generate.no_such_key=1", f"hydra.run.dir={tmp_path}")
     assert res.returncode != 0 and "no_such_key" in res.stderr
+
+
+def test_twin_cache_is_bounded_and_closes_what_it_drops(monkeypatch):
+    """A randomised scene is a new twin per run: the worker keeps the last few, closing the
+    others, instead of a pybullet world per run."""
+    import nser.generate as gen
+
+    made: list = []
+
+    class FakeTwin:
+        def __init__(self, sim, camera, quality=None):
+            self.carpet, self.closed = sim.get("carpet"), False
+            made.append(self)
+
+        def close(self):
+            self.closed = True
+
+    monkeypatch.setattr(gen, "Twin", FakeTwin)
+    monkeypatch.setattr(gen, "_TWINS", type(gen._TWINS)())
+    for i in range(gen.MAX_TWINS + 3):
+        gen._twin({"name": "t"}, {}, "low", ("blobs", i), 0)
+    assert len(gen._TWINS) == gen.MAX_TWINS
+    assert [t.closed for t in made] == [True] * 3 + [False] * gen.MAX_TWINS
+    again = gen._twin({"name": "t"}, {}, "low", ("blobs", 3), 0)  # still kept: no new twin
+    assert again is made[3] and len(made) == gen.MAX_TWINS + 3
+    gen._twin({"name": "t"}, {}, "low", ("blobs", 99), 0)  # drops the least recently used: 4
+    assert made[4].closed and not made[3].closed
