@@ -119,7 +119,9 @@ def _front_edge_start(cw: np.ndarray, axis: np.ndarray) -> int:
     return int(np.argmax(proj + np.roll(proj, -1)))
 
 
-def _closest_shift(cw: np.ndarray, prev: np.ndarray) -> int:
+def closest_shift(cw: np.ndarray, prev: np.ndarray) -> int:
+    """The cyclic shift k of corners ``cw`` (4, 2) that brings ``np.roll(cw, -k)`` closest to
+    ``prev`` (4, 2), by the sum of point distances."""
     costs = [np.linalg.norm(np.roll(cw, -k, axis=0) - prev, axis=1).sum() for k in range(4)]
     return int(np.argmin(costs))
 
@@ -161,7 +163,7 @@ def keypoints_from_corners(
     if prev is not None:
         p = np.asarray(prev, dtype=float)
         if p.shape == (4, 2) and np.all(np.isfinite(p)):
-            return Keypoints(np.roll(cw, -_closest_shift(cw, p), axis=0), OrderRule.PREVIOUS)
+            return Keypoints(np.roll(cw, -closest_shift(cw, p), axis=0), OrderRule.PREVIOUS)
     return Keypoints(np.roll(cw, -_top_edge_start(cw), axis=0), OrderRule.TOP_EDGE)
 
 

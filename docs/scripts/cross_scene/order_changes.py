@@ -17,6 +17,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from nser.geometry.obb import closest_shift
+
 KP = [f"kp_{a}{i}" for i in range(4) for a in "uv"]
 
 
@@ -27,8 +29,7 @@ def order_changes(points: np.ndarray) -> list[tuple[int, int]]:
         a, b = points[t], points[t - 1]
         if not (np.isfinite(a).all() and np.isfinite(b).all()):
             continue
-        cost = [np.linalg.norm(np.roll(a, -k, axis=0) - b, axis=1).sum() for k in range(4)]
-        if (k := int(np.argmin(cost))) != 0:
+        if (k := closest_shift(a, b)) != 0:
             out.append((t, k))
     return out
 
