@@ -26,6 +26,8 @@ eval:
 ckpt: null           # a student checkpoint: selects controller=student (see the header)
 goal:
   file: null
+  heading_deg: null  # controller.keypoint_order=heading on a real drone: the compass heading of the
+                     #   car's nose (deg, clockwise from north, as the drone's yaw reads it)
 
 hydra:
   run:

@@ -16,6 +16,8 @@ label:
   progress: true
 goal:
   file: null       # goal keypoints JSON (real frames); null = capture from the twin's goal pose
+  heading_deg: null  # controller.keypoint_order=heading on a real drone: the compass heading of the
+                     #   car's nose (deg, clockwise from north, as the drone's yaw reads it)
 
 hydra:
   run:

@@ -230,7 +230,7 @@ def run(cfg: DictConfig, out: Path) -> dict:
     flights_dir.mkdir(parents=True, exist_ok=True)
     # goal features once, in the parent, stored beside the results
     s = build_session(c)
-    save_goal(out / "goal.json", s.goal, s.backend.intr, source=s.goal_source)
+    save_goal(out / "goal.json", s.goal, s.backend.intr, s.goal_heading, source=s.goal_source)
     twin = getattr(s.backend, "twin", None)
     car_size = [2 * twin.scene.car.half_length, 2 * twin.scene.car.half_width] if twin else None
     width = s.backend.intr.width

@@ -25,7 +25,7 @@ def run(cfg: DictConfig, out: Path) -> dict:
     c = to_container(cfg)
     s = build_session(c)
     try:
-        save_goal(out / "goal.json", s.goal, s.backend.intr, source=s.goal_source)
+        save_goal(out / "goal.json", s.goal, s.backend.intr, s.goal_heading, source=s.goal_source)
         if c["fly"].get("capture_only"):
             return capture_summary(s, out, float(c["flight"]["gimbal_deg"]))
         res = fly(

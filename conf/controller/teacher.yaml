@@ -1,6 +1,9 @@
 # NSER-IBVS teacher: ordered oriented-box keypoints → reduced IBVS law → PCMD (docs/design.md).
 name: teacher
 label: NSER-IBVS
+keypoint_order: perception  # perception (the paper: each frame's front/back decision orders the box) |
+                            #   heading (the front held at the heading on the ground the goal capture gave it,
+                            #   from the drone's yaw: a parked car; docs/perception.md)
 ibvs:
   mode: reduced              # reduced (the paper's 3-DOF law) | classical (6-DOF, executable part)
   depth_model: ground_plane  # ground_plane (true depth of ground points from altitude and gimbal) | constant (authors': Z = z0·sqrt(1 + x² + y²))

@@ -173,6 +173,8 @@ RULES: dict[str, Rule] = {
     "flight.wall_timeout_s": Real(gt=0, what="wall-clock ceiling of one flight, s"),
     "flight.monitor_goal": Choice(("controller", "truth")),
     # controller (the teacher's IBVS law and command conversion; zero gains are allowed)
+    "controller.keypoint_order": Choice(("perception", "heading")),
+    "goal.heading_deg": Real(-3600.0, 3600.0, what="degrees", nullable=True),
     "controller.ibvs.mode": Choice(("reduced", "classical")),
     "controller.ibvs.depth_model": Choice(("ground_plane", "constant")),
     "controller.ibvs.z0": POSITIVE,

@@ -9,17 +9,23 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
 
-from nser.core.errors import ConfigError
+from nser.core.errors import ConfigError, check_choice
 from nser.flight.types import TEACHER_TERMINATION, Decision
 from nser.geometry.camera import Intrinsics
+from nser.geometry.heading import front_heading, heading_shift
 from nser.ibvs.commands import CommandConfig
 from nser.ibvs.law import GainSchedule, IBVSController
 from nser.perception import build_perception  # noqa: F401  (the teacher's perception factory)
 from nser.perception.base import Observation, Perception, PerceptionResult
+
+# how the keypoints are ordered: each frame's front/back decision (the paper), or the front
+# held at the heading on the ground that the goal capture gave it (nser.geometry.heading)
+KEYPOINT_ORDERS = ("perception", "heading")
 
 
 def command_config(c: Mapping[str, Any]) -> CommandConfig:
@@ -40,7 +46,13 @@ def command_config(c: Mapping[str, Any]) -> CommandConfig:
 
 
 class TeacherController:
-    """NSER-IBVS (or the classical 6-DOF law) over a perception."""
+    """NSER-IBVS (or the classical 6-DOF law) over a perception.
+
+    With ``controller.keypoint_order=heading`` the keypoints of each frame are put in the cyclic
+    order whose front lies nearest ``heading`` (rad, on the ground, the frame of the
+    observations' yaw): the car's front as the goal capture saw it. A frame without a yaw keeps
+    the perception's order (counted in :attr:`unanchored`).
+    """
 
     termination = TEACHER_TERMINATION
 
@@ -52,6 +64,7 @@ class TeacherController:
         cfg: Mapping[str, Any],
         altitude: float,
         gimbal_deg: float,
+        heading: float | None = None,
     ) -> None:
         self.perception = perception
         self.needs_rgb = perception.needs_rgb
@@ -78,13 +91,51 @@ class TeacherController:
             )
         except ValueError as exc:
             raise ConfigError(f"controller.ibvs: {exc}") from exc
+        self.pitch_down = math.radians(gimbal_deg)
+        self.order = str(cfg.get("keypoint_order", "perception"))
+        check_choice("controller.keypoint_order", self.order, KEYPOINT_ORDERS)
+        if self.order == "heading" and heading is None:
+            raise ConfigError(
+                "controller.keypoint_order=heading needs the car's heading: the twin captures "
+                "it with the goal; a goal file must record it ('heading'), or give "
+                "goal.heading_deg (the compass heading of the car's nose, as the drone's yaw "
+                "reads it)."
+            )
+        self.heading = heading if self.order == "heading" else None
+        self.reordered = self.unanchored = 0
         self.last: PerceptionResult | None = None
 
     def reset(self) -> None:
         self.perception.reset()
 
+    def _anchor(self, res: PerceptionResult, obs: Observation) -> PerceptionResult:
+        """``res`` with its keypoints in the order that keeps the car's heading."""
+        yaw = float((obs.pose or {}).get("yaw", math.nan))
+        k = None
+        if math.isfinite(yaw):
+            kp = self.intr.undistort(res.keypoints)
+            k = heading_shift(kp, self.intr, yaw, self.pitch_down, self.heading)
+        if k is None:
+            self.unanchored += 1
+            return res
+        if k == 0:
+            return res
+        self.reordered += 1
+        return replace(res, keypoints=np.roll(res.keypoints, -k, axis=0), rule="heading")
+
     def __call__(self, obs: Observation) -> Decision:
         res = self.perception(obs)
+        if self.heading is not None and res.keypoints is not None:
+            res = self._anchor(res, obs)
         self.last = res
         step = self.law.compute(self.intr.undistort(res.keypoints))
         return Decision.from_step(step, res.keypoints)
+
+
+def goal_heading(goal: np.ndarray, intr: Intrinsics, yaw: float, gimbal_deg: float) -> float | None:
+    """The car's front heading (rad) that goal keypoints seen at drone ``yaw`` give, or None."""
+    if not math.isfinite(yaw):
+        return None
+    return front_heading(
+        intr.undistort(np.asarray(goal, float)), intr, yaw, math.radians(gimbal_deg)
+    )

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -11,24 +13,58 @@ from nser.core.io import read_json, write_json
 from nser.geometry.camera import Intrinsics
 
 
-def capture_goal(backend, perception, gimbal_deg: float) -> np.ndarray:
+@dataclass(frozen=True)
+class GoalView:
+    """Goal keypoints (4, 2) and the drone's yaw (rad, the backend's frame) when they were seen;
+    the yaw is NaN where the backend reports none."""
+
+    points: np.ndarray
+    yaw: float
+
+
+def capture_goal_view(backend, perception, gimbal_deg: float) -> GoalView:
     """Put the twin drone at the goal pose and run the same perception on what it sees."""
     backend.start("goal", seed=0, gimbal_deg=gimbal_deg)
     perception.reset()
-    res = perception(backend.observe(rgb=perception.needs_rgb))
+    obs = backend.observe(rgb=perception.needs_rgb)
+    res = perception(obs)
     perception.reset()
     if res.keypoints is None:
         raise NserError(
             "the car is not visible from the goal pose, so no goal features could be captured; check sim.goal and the perception checkpoints."
         )
-    return np.asarray(res.keypoints, float)
+    yaw = float((obs.pose or {}).get("yaw", math.nan))
+    return GoalView(np.asarray(res.keypoints, float), yaw)
 
 
-def save_goal(path: Path, points: np.ndarray, intr: Intrinsics, **info) -> Path:
-    return write_json(
-        path,
-        {"points": np.asarray(points).tolist(), "width": intr.width, "height": intr.height, **info},
-    )
+def capture_goal(backend, perception, gimbal_deg: float) -> np.ndarray:
+    """The goal keypoints of :func:`capture_goal_view`."""
+    return capture_goal_view(backend, perception, gimbal_deg).points
+
+
+def save_goal(
+    path: Path, points: np.ndarray, intr: Intrinsics, heading: float | None = None, **info
+) -> Path:
+    """Goal keypoints as JSON, with the car's heading (rad) where the capture gave one."""
+    doc = {"points": np.asarray(points).tolist(), "width": intr.width, "height": intr.height}
+    if heading is not None:
+        doc["heading"] = float(heading)
+    return write_json(path, {**doc, **info})
+
+
+def load_goal_heading(path: str | Path) -> float | None:
+    """The car's heading (rad) a goal file records (``heading``, written with a twin capture),
+    or ``None``; a value that is not a finite number is refused."""
+    doc = read_json(path)
+    h = doc.get("heading") if isinstance(doc, dict) else None
+    if h is None:
+        return None
+    if isinstance(h, bool) or not isinstance(h, int | float) or not math.isfinite(h):
+        raise DataError(
+            f"goal file {path}: 'heading' must be a finite angle in radians, got {h!r}. "
+            "Re-capture it with python -m nser.fly fly.capture_only=true."
+        )
+    return float(h)
 
 
 def load_goal(path: str | Path, intr: Intrinsics) -> np.ndarray:

@@ -3,6 +3,7 @@ Shared by ``nser.fly`` and ``nser.evaluate`` (and its worker processes)."""
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -10,9 +11,9 @@ from typing import Any
 
 import numpy as np
 
-from nser.core.errors import check_choice
-from nser.flight.controllers import TeacherController
-from nser.flight.goal import capture_goal, load_goal
+from nser.core.errors import ConfigError, check_choice
+from nser.flight.controllers import TeacherController, goal_heading
+from nser.flight.goal import GoalView, capture_goal, capture_goal_view, load_goal, load_goal_heading
 from nser.flight.types import Controller
 from nser.geometry.camera import Intrinsics
 from nser.perception import build_perception
@@ -31,6 +32,7 @@ class Session:
     monitor: Any
     goal_source: str
     monitor_goal: np.ndarray | None = None  # flight.monitor_goal=truth: the oracle's goal features
+    goal_heading: float | None = None  # the car's front heading (rad) in the backend's yaw frame
 
 
 def build_backend(cfg: Mapping[str, Any]):
@@ -45,15 +47,26 @@ def build_backend(cfg: Mapping[str, Any]):
     return OlympeBackend.from_config(cfg)
 
 
-def _twin_goal(cfg: Mapping[str, Any], perception, gimbal: float) -> np.ndarray:
+def _twin_goal(cfg: Mapping[str, Any], perception, gimbal: float) -> GoalView:
     """Goal features seen from the twin's goal pose (for a backend that cannot fly there)."""
     from nser.flight.backends import TwinBackend
 
     twin = TwinBackend(cfg["sim"], cfg["camera"], cfg["drone"])
     try:
-        return capture_goal(twin, perception, gimbal)
+        return capture_goal_view(twin, perception, gimbal)
     finally:
         twin.close()
+
+
+def configured_heading(goal_cfg: Mapping[str, Any]) -> float | None:
+    """``goal.heading_deg`` (the compass heading of the car's nose, clockwise like the drone's
+    NED yaw) as the backends' yaw frame has it (rad, counter-clockwise), or None."""
+    h = goal_cfg.get("heading_deg")
+    if h is None:
+        return None
+    if isinstance(h, bool) or not isinstance(h, int | float) or not math.isfinite(h):
+        raise ConfigError(f"goal.heading_deg must be a finite angle in degrees, got {h!r}.")
+    return -math.radians(float(h))
 
 
 def build_controller(
@@ -63,12 +76,13 @@ def build_controller(
     goal: np.ndarray | None,
     altitude: float,
     gimbal_deg: float,
+    heading: float | None = None,
 ) -> Controller:
     """The ``controller`` config's controller: the teacher over ``perception``, or the student."""
     name = str(cfg["name"])
     check_choice("controller", name, ("teacher", "student"))
     if name == "teacher":
-        return TeacherController(perception, intr, goal, cfg, altitude, gimbal_deg)
+        return TeacherController(perception, intr, goal, cfg, altitude, gimbal_deg, heading)
     from nser.flight.student_controller import StudentController
 
     return StudentController.from_config(cfg, intr)
@@ -81,19 +95,28 @@ def build_session(cfg: Mapping[str, Any]) -> Session:
     gimbal = float(cfg["flight"]["gimbal_deg"])
     is_teacher = str(cfg["controller"]["name"]) == "teacher"
     perception = build_perception(cfg["perception"], intr) if is_teacher else None
-    goal_file = cfg.get("goal", {}).get("file")
+    goal_cfg = cfg.get("goal") or {}
+    goal_file = goal_cfg.get("file")
+    heading = None
     if goal_file:
         goal, source = load_goal(Path(goal_file), intr), str(goal_file)
+        heading = load_goal_heading(Path(goal_file))
     else:
         # capture from the twin's goal pose with the same perception (oracle for the student);
         # a real drone (wall clock) is never flown there: its goal view comes from the twin too
         cap = perception or build_perception({"name": "oracle"}, intr)
         if backend.clock == "sim":
-            goal, source = capture_goal(backend, cap, gimbal), "captured"
+            view, source = capture_goal_view(backend, cap, gimbal), "captured"
         else:
-            goal, source = _twin_goal(cfg, cap, gimbal), "captured in the twin"
+            view, source = _twin_goal(cfg, cap, gimbal), "captured in the twin"
+        goal, heading = view.points, goal_heading(view.points, intr, view.yaw, gimbal)
+    if backend.clock != "sim":
+        heading = None  # a twin capture's heading is the twin's, not the drone's compass
+    heading = configured_heading(goal_cfg) if goal_cfg.get("heading_deg") is not None else heading
     altitude = float(cfg["drone"]["altitude"])
-    controller = build_controller(cfg["controller"], perception, intr, goal, altitude, gimbal)
+    controller = build_controller(
+        cfg["controller"], perception, intr, goal, altitude, gimbal, heading
+    )
     monitor = monitor_goal = None
     if backend.clock == "sim":
         from nser.perception.oracle import OraclePerception
@@ -103,4 +126,4 @@ def build_session(cfg: Mapping[str, Any]) -> Session:
         check_choice("flight.monitor_goal", which, MONITOR_GOALS)
         if which == "truth" and perception is not None:
             monitor_goal = capture_goal(backend, monitor, gimbal)
-    return Session(backend, controller, goal, monitor, source, monitor_goal)
+    return Session(backend, controller, goal, monitor, source, monitor_goal, heading)

@@ -1,0 +1,76 @@
+"""The car's heading on the ground, read from its ordered keypoints and the camera's pose
+(pure numpy), and the keypoint order that keeps a heading.
+
+The oriented box alone is symmetric: its front edge is one of four, and the mask splitter picks
+it on every frame. On a car the splitter never trained on, that pick can differ between the goal
+view and a start view (docs/perception.md), and IBVS then flies to the goal image turned by 90°
+or 180°. A parked car does not turn, so once the goal capture has named its front, the front
+has a fixed heading on the ground. Each frame's box corners, cast onto the ground with the
+drone's yaw and the gimbal's tilt, give four candidate headings 90° apart; the one nearest the
+goal's heading names the front (``controller.keypoint_order=heading``). A compass error below
+45° cannot change the choice.
+
+Conventions as :mod:`nser.geometry.camera`: world z up, yaw counter-clockwise from +x, OpenCV
+camera frame; keypoints [front_1, front_2, back_2, back_1], clockwise on screen.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from nser.geometry.camera import Intrinsics, camera_rotation
+
+# rays this close to the horizon (the z component of a unit ray) give no usable ground point
+MIN_DOWN = 1e-3
+
+
+def wrap_angle(a: float) -> float:
+    """``a`` (rad) brought into [-π, π)."""
+    return (float(a) + math.pi) % (2.0 * math.pi) - math.pi
+
+
+def ground_offsets(uv: ArrayLike, intr: Intrinsics, yaw: float, pitch_down: float) -> np.ndarray:
+    """Where the rays of pixels ``uv`` (N, 2) of an ideal pinhole meet the ground (z = 0), as
+    world (x, y) offsets from the point below the camera, per metre of camera height; NaN for a
+    ray at or above the horizon. Directions between such points do not depend on the height."""
+    p = np.asarray(uv, dtype=float).reshape(-1, 2)
+    rays = np.stack([(p[:, 0] - intr.cx) / intr.f, (p[:, 1] - intr.cy) / intr.f, np.ones(len(p))])
+    d = camera_rotation(float(yaw), float(pitch_down)) @ rays  # (3, N), world axes
+    down = -d[2] / np.linalg.norm(d, axis=0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        out = (d[:2] / -d[2]).T
+    out[~(down > MIN_DOWN)] = np.nan
+    return out
+
+
+def front_heading(
+    keypoints: ArrayLike, intr: Intrinsics, yaw: float, pitch_down: float
+) -> float | None:
+    """Heading (rad) on the ground of back → front of ordered keypoints (4, 2): from the middle
+    of the back edge to the middle of the front edge, both cast onto the ground; ``None`` when a
+    corner lies above the horizon or the two middles coincide."""
+    g = ground_offsets(keypoints, intr, yaw, pitch_down)
+    if g.shape != (4, 2) or not np.isfinite(g).all():
+        return None
+    d = (g[0] + g[1] - g[2] - g[3]) / 2.0
+    if float(np.hypot(*d)) < 1e-9:
+        return None
+    return math.atan2(float(d[1]), float(d[0]))
+
+
+def heading_shift(
+    keypoints: ArrayLike, intr: Intrinsics, yaw: float, pitch_down: float, heading: float
+) -> int | None:
+    """The cyclic shift ``k`` for which ``np.roll(keypoints, -k, axis=0)`` has its front
+    heading nearest ``heading`` (rad); ``None`` when the box cannot be cast onto the ground."""
+    kp = np.asarray(keypoints, dtype=float).reshape(4, 2)
+    gaps = []
+    for k in range(4):
+        h = front_heading(np.roll(kp, -k, axis=0), intr, yaw, pitch_down)
+        if h is None:
+            return None
+        gaps.append(abs(wrap_angle(h - heading)))
+    return int(np.argmin(gaps))

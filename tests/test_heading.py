@@ -1,0 +1,172 @@
+"""The keypoint order that keeps the car's heading (controller.keypoint_order=heading): the
+geometry on exact projections, the controller's reordering and the closed loop it rescues."""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+import yaml
+from conftest import CONF
+from test_flight import _resolve, job_config
+
+from nser.core.errors import ConfigError, DataError
+from nser.flight.controllers import TeacherController
+from nser.flight.goal import load_goal_heading, save_goal
+from nser.flight.loop import FlightOptions, fly
+from nser.flight.session import build_session, configured_heading
+from nser.geometry.camera import Intrinsics, camera_rotation, world_to_camera
+from nser.geometry.heading import front_heading, ground_offsets, heading_shift, wrap_angle
+from nser.geometry.obb import clockwise
+from nser.perception.base import Observation, PerceptionResult
+
+INTR = Intrinsics.from_hfov(640, 360)
+PITCH = math.radians(45.0)
+ALTITUDE = 1.1
+# a car's footprint on the ground, front along +x: front-left, front-right, back-right, back-left
+CAR = np.array([[0.2, 0.1, 0.0], [0.2, -0.1, 0.0], [-0.2, -0.1, 0.0], [-0.2, 0.1, 0.0]])
+
+
+def _poses() -> dict[str, tuple[float, float, float]]:
+    twin = yaml.safe_load((CONF / "sim" / "twin.yaml").read_text())
+    poses = {k: (v["x"], v["y"], v["yaw_deg"]) for k, v in twin["poses"].items()}
+    g = twin["goal"]
+    return {**poses, "goal": (g["x"], g["y"], g["yaw_deg"])}
+
+
+def _view(x: float, y: float, yaw_deg: float) -> tuple[np.ndarray, np.ndarray, float]:
+    """The car's corners seen from (x, y, yaw): (clockwise on screen, true front-first order)."""
+    yaw = math.radians(yaw_deg)
+    uv = INTR.project(world_to_camera(CAR, [x, y, ALTITUDE], camera_rotation(yaw, PITCH)))
+    cw = clockwise(uv)
+    start = int(np.argmin(np.linalg.norm(cw - uv[0], axis=1)))  # the front-left corner
+    return cw, np.roll(cw, -start, axis=0), yaw
+
+
+@pytest.mark.parametrize("name", list(_poses()))
+def test_heading_shift_names_the_true_front_from_every_pose(name):
+    cw, truth, yaw = _view(*_poses()[name])
+    assert front_heading(truth, INTR, yaw, PITCH) == pytest.approx(0.0, abs=1e-6)
+    for k in range(4):  # whatever order the perception gave
+        given = np.roll(truth, k, axis=0)
+        for compass_error in (0.0, math.radians(40), -math.radians(40)):
+            s = heading_shift(given, INTR, yaw + compass_error, PITCH, 0.0)
+            assert np.allclose(np.roll(given, -s, axis=0), truth), (k, compass_error)
+    # the heading of a car turned by 90° is found as well
+    assert heading_shift(truth, INTR, yaw, PITCH, math.pi / 2) in (1, 3)
+
+
+def test_ground_offsets_and_headings_outside_the_ground():
+    # the principal point of a camera tilted 45° meets the ground one height ahead
+    g = ground_offsets([[INTR.cx, INTR.cy]], INTR, 0.0, PITCH)
+    assert g == pytest.approx(np.array([[1.0, 0.0]]))
+    # a level camera sees the ground only below the principal point: a box above it has no heading
+    box = np.array([[300.0, 100.0], [340.0, 100.0], [340.0, 150.0], [300.0, 150.0]])
+    assert front_heading(box, INTR, 0.0, 0.0) is None
+    assert heading_shift(box, INTR, 0.0, 0.0, 0.0) is None
+    assert wrap_angle(3 * math.pi) == pytest.approx(-math.pi)
+
+
+class _Fixed:
+    """A perception that sees the same keypoints in every frame."""
+
+    needs_rgb = False
+
+    def __init__(self, kp: np.ndarray) -> None:
+        self.kp = kp
+
+    def reset(self) -> None:
+        pass
+
+    def __call__(self, obs: Observation) -> PerceptionResult:
+        return PerceptionResult(self.kp.copy(), rule="parts")
+
+
+def _teacher_cfg(order: str) -> dict:
+    cfg = _resolve(job_config("fly", f"controller.keypoint_order={order}"))
+    return cfg["controller"]
+
+
+def test_controller_reorders_to_the_heading_and_keeps_the_order_without_a_yaw():
+    _, goal, _ = _view(*_poses()["goal"])
+    _, truth, yaw = _view(*_poses()["left"])
+    swapped = np.roll(truth, 2, axis=0)
+    args = (INTR, goal, _teacher_cfg("heading"), ALTITUDE, 45.0)
+    ctrl = TeacherController(_Fixed(swapped), *args, heading=0.0)
+    d = ctrl(Observation(t=0.0, pose={"yaw": yaw}))
+    assert np.allclose(d.keypoints, truth) and ctrl.reordered == 1
+    assert ctrl.last.rule == "heading"
+    d = ctrl(Observation(t=0.1, pose=None))  # no telemetry: the perception's order stands
+    assert np.allclose(d.keypoints, swapped) and ctrl.unanchored == 1
+    plain = TeacherController(
+        _Fixed(swapped), INTR, goal, _teacher_cfg("perception"), ALTITUDE, 45.0, heading=0.0
+    )
+    assert np.allclose(plain(Observation(t=0.0, pose={"yaw": yaw})).keypoints, swapped)
+    with pytest.raises(ConfigError, match="keypoint_order=heading needs the car's heading"):
+        TeacherController(_Fixed(swapped), *args)
+    with pytest.raises(ConfigError, match="keypoint_order"):
+        TeacherController(
+            _Fixed(swapped), INTR, goal, {**args[2], "keypoint_order": "front"}, ALTITUDE, 45.0
+        )
+
+
+def test_goal_heading_in_files_and_config(tmp_path):
+    assert configured_heading({"heading_deg": 90}) == pytest.approx(-math.pi / 2)
+    assert configured_heading({"heading_deg": None}) is None
+    with pytest.raises(ConfigError, match="goal.heading_deg"):
+        configured_heading({"heading_deg": "north"})
+    _, goal, _ = _view(*_poses()["goal"])
+    path = save_goal(tmp_path / "goal.json", goal, INTR, 0.25, source="test")
+    assert load_goal_heading(path) == pytest.approx(0.25)
+    assert load_goal_heading(save_goal(tmp_path / "old.json", goal, INTR)) is None
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps({"points": goal.tolist(), "heading": "front"}))
+    with pytest.raises(DataError, match="bad.json.*'heading'"):
+        load_goal_heading(bad)
+
+
+class _SwapAfterGoal:
+    """A splitter that names the other end in flight than at the goal capture: the held-out
+    car's failure (docs/perception.md), made exact from the oracle."""
+
+    def __init__(self, inner) -> None:
+        self.inner, self.needs_rgb = inner, inner.needs_rgb
+
+    def reset(self) -> None:
+        self.inner.reset()
+
+    def __call__(self, obs: Observation) -> PerceptionResult:
+        res = self.inner(obs)
+        if res.keypoints is None:
+            return res
+        return replace(res, keypoints=np.roll(res.keypoints, 2, axis=0))
+
+
+@pytest.mark.slow
+def test_heading_order_brings_a_flight_with_a_swapped_split_to_the_goal():
+    base = ["camera.width=320", "camera.height=180", "flight.termination.timeout_s=20"]
+    out = {}
+    for order in ("perception", "heading"):
+        cfg = _resolve(job_config("fly", *base, f"controller.keypoint_order={order}"))
+        s = build_session(cfg)
+        try:
+            assert s.goal_heading == pytest.approx(0.0, abs=0.02)  # the twin's car faces +x
+            s.controller.perception = _SwapAfterGoal(s.controller.perception)
+            res = fly(
+                s.backend,
+                s.controller,
+                s.goal,
+                cfg["flight"],
+                "left",
+                1,
+                FlightOptions(monitor=s.monitor),
+            )
+            out[order] = (res.status, s.backend.goal_distance()[0], s.controller.reordered)
+        finally:
+            s.backend.close()
+    # the paper's order flies to the image of the goal with the ends exchanged: the car's far side
+    assert out["perception"][1] > 1.0, out
+    assert out["heading"][0] == "hard" and out["heading"][1] < 0.25 and out["heading"][2] > 10, out
