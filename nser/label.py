@@ -27,8 +27,9 @@ from nser.core.errors import ConfigError, DataError
 from nser.core.io import atomic_write_text, read_json, write_json
 from nser.core.resume import check_folder, file_sha1, identify_files, without_unkeyed
 from nser.data.runs import check_run, read_table
-from nser.flight.controllers import TeacherController, build_perception
-from nser.flight.goal import capture_goal, load_goal
+from nser.flight.controllers import TeacherController, build_perception, goal_heading
+from nser.flight.goal import capture_goal_view, load_goal, load_goal_heading
+from nser.flight.session import configured_heading
 from nser.geometry.camera import Intrinsics
 from nser.perception.base import Observation
 
@@ -75,27 +76,43 @@ def bounds_markdown(b: dict, title: str = "Labelled") -> str:
 
 
 class _Goals:
-    """Goal features per (resolution, gimbal): from goal.file, or captured in the twin."""
+    """Goal features per (resolution, gimbal): from goal.file, or captured in the twin; with the
+    car's heading there (rad, the twin's yaw frame) for ``controller.keypoint_order=heading``."""
 
     def __init__(self, c: dict, perception_cfg: dict) -> None:
         self.c, self.pcfg, self.cache = c, perception_cfg, {}
 
     def get(self, intr: Intrinsics, gimbal: float) -> np.ndarray:
+        return self.view(intr, gimbal)[0]
+
+    def view(self, intr: Intrinsics, gimbal: float) -> tuple[np.ndarray, float | None]:
         key = (intr.width, intr.height, gimbal)
         if key not in self.cache:
             f = self.c.get("goal", {}).get("file")
             if f:
-                self.cache[key] = load_goal(Path(f), intr)
+                self.cache[key] = (load_goal(Path(f), intr), load_goal_heading(Path(f)))
             else:
                 from nser.flight.backends import TwinBackend
 
                 cam = dict(self.c["camera"], width=intr.width, height=intr.height)
                 be = TwinBackend(self.c["sim"], cam, self.c["drone"])
                 try:
-                    self.cache[key] = capture_goal(be, build_perception(self.pcfg, be.intr), gimbal)
+                    v = capture_goal_view(be, build_perception(self.pcfg, be.intr), gimbal)
                 finally:
                     be.close()
+                self.cache[key] = (v.points, goal_heading(v.points, intr, v.yaw, gimbal))
         return self.cache[key]
+
+    def heading(self, intr: Intrinsics, gimbal: float, real: bool) -> float | None:
+        """The car's heading in the yaw frame of a run: ``goal.heading_deg`` where given; else
+        the goal's, on twin runs only (a real run's yaw is the compass's)."""
+        if self.c.get("goal", {}).get("heading_deg") is not None:
+            return configured_heading(self.c["goal"])
+        return None if real else self.view(intr, gimbal)[1]
+
+
+# the drone's yaw in a run's frame table: the twin generator's, the real recorder's
+YAW_COLUMNS = ("drone_yaw", "yaw")
 
 
 def label_material(c: dict) -> dict:
@@ -137,6 +154,7 @@ def label_run(run: Path, c: dict, goals: _Goals, meta: dict | None = None) -> pd
         raise DataError(
             f"{run} has no parts/ (ground truth), so perception=oracle cannot label it; use perception=learned."
         )
+    real = str(meta.get("kind", "")).startswith("real")
     ctrl = TeacherController(
         perception,
         intr,
@@ -144,12 +162,15 @@ def label_run(run: Path, c: dict, goals: _Goals, meta: dict | None = None) -> pd
         c["controller"],
         float(meta.get("altitude", c["drone"]["altitude"])),
         gimbal,
+        goals.heading(intr, gimbal, real),
     )
     ctrl.reset()
     table = read_table(run)
     ext = meta.get("image_format", "jpg")
+    yaw_col = next((k for k in YAW_COLUMNS if k in table.columns), None)
+    yaws = table[yaw_col].to_numpy(float) if yaw_col else np.full(len(table), np.nan)
     rows = []
-    for i in table["frame"].astype(int):
+    for i, yaw in zip(table["frame"].astype(int), yaws, strict=True):
         img = run / "images" / f"{i:06d}.{ext}"
         part = None
         if c["perception"]["name"] == "oracle":
@@ -159,7 +180,7 @@ def label_run(run: Path, c: dict, goals: _Goals, meta: dict | None = None) -> pd
             if not perception.needs_rgb
             else cv2.cvtColor(cv2.imread(str(img)), cv2.COLOR_BGR2RGB)
         )
-        d = ctrl(Observation(t=float(i), rgb=rgb, part=part))
+        d = ctrl(Observation(t=float(i), rgb=rgb, part=part, pose={"yaw": float(yaw)}))
         if not d.valid:
             continue
         rows.append(

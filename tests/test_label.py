@@ -88,6 +88,35 @@ def test_label_reproduces_the_recorded_teacher_commands(teacher_runs, labels):
     assert json.loads((out / "summary.json").read_text())["runs_resumed"] == 2
 
 
+def test_label_with_the_heading_order_reads_the_runs_yaw(teacher_runs, labels, tmp_path):
+    """controller.keypoint_order=heading: each frame's yaw from the run's table; on the oracle's
+    true order it changes no label."""
+    out = tmp_path / "heading"
+    res = run_job(
+        "label",
+        f"label.source={teacher_runs}",
+        *LABEL_ARGS,
+        "controller.keypoint_order=heading",
+        f"hydra.run.dir={out}",
+    )
+    assert res.returncode == 0, res.stderr[-3000:]
+    cols = ["run", "frame", "cmd_roll", "cmd_pitch", "cmd_yaw"]
+    a, b = pd.read_csv(labels)[cols], pd.read_csv(out / "labels.csv")[cols]
+    assert len(a) > 60 and a.equals(b)
+    # a heading given the other way round turns every frame's order: other commands
+    res = run_job(
+        "label",
+        f"label.source={teacher_runs}",
+        *LABEL_ARGS,
+        "controller.keypoint_order=heading",
+        "goal.heading_deg=180",
+        f"hydra.run.dir={tmp_path / 'flipped'}",
+    )
+    assert res.returncode == 0, res.stderr[-3000:]
+    c = pd.read_csv(tmp_path / "flipped" / "labels.csv")[cols]
+    assert (c[cols[2:]].to_numpy() != a[cols[2:]].to_numpy()).any(axis=1).mean() > 0.5
+
+
 def test_label_skips_frames_without_a_target(tmp_path):
     out = tmp_path / "ds"
     res = run_job(

@@ -4,6 +4,7 @@ in the shared run format, and the clear error when Olympe is missing. No network
 
 from __future__ import annotations
 
+import dataclasses
 import inspect
 import math
 import subprocess
@@ -750,6 +751,52 @@ def test_full_flight_in_the_twin_through_the_olympe_backend(tmp_path, sim_cfg, d
     assert df["distance"].iloc[-1] == pytest.approx(link.drone.distance, rel=0.1)
     meta = check_run(tmp_path / "runs" / "flight")
     assert meta["n_frames"] == len(df) and meta["status"] == res.status
+
+
+@pytest.mark.slow
+def test_heading_order_flies_on_the_drone_s_telemetry_yaw(tmp_path, sim_cfg, drone_cfg):
+    """controller.keypoint_order=heading on the real backend: the yaw is the telemetry's
+    (-yaw_ned), the car's heading comes from goal.heading_deg, and a split that names the other
+    end in flight than at the goal still arrives."""
+    from nser.flight.session import configured_heading
+    from nser.sim.twin import Twin
+
+    cam = dict(load_conf("camera", "anafi"), width=160, height=90)
+    twin = Twin(sim_cfg, cam, quality="low")
+    twin.set_gimbal(45.0)
+    ctrl_cfg = dict(load_conf("controller", "teacher"), keypoint_order="heading")
+    try:
+        ref = TwinBackend(sim_cfg, cam, drone_cfg, twin=twin)
+        goal = capture_goal(ref, OraclePerception(160), 45.0)
+        clock = VClock()
+        link = TwinLink(clock, twin, sim_cfg, drone_cfg, "left")
+        b = make_backend(link, clock, tmp_path, safety={"bounds": [30, 30, 40]})
+        swapped = SwappedInFlight(LinkOracle(link, 160))
+        heading = configured_heading({"heading_deg": 0.0})  # the twin's car faces +x
+        ctrl = TeacherController(swapped, b.intr, goal, ctrl_cfg, 1.1, 45.0, heading)
+        res = fly(b, ctrl, goal, dict(load_conf("flight", "default")), "left", 0)
+        b.close()
+    finally:
+        twin.close()
+    assert res.status in ("hard", "soft"), (res.status, res.error)
+    assert ctrl.reordered > 10 and ctrl.unanchored == 0
+    assert pd.DataFrame(res.rows)["error_px"].iloc[-1] < 15
+
+
+class SwappedInFlight:
+    """A perception whose keypoints come with front and back exchanged."""
+
+    def __init__(self, inner) -> None:
+        self.inner, self.needs_rgb = inner, inner.needs_rgb
+
+    def reset(self) -> None:
+        self.inner.reset()
+
+    def __call__(self, obs):
+        res = self.inner(obs)
+        if res.keypoints is None:
+            return res
+        return dataclasses.replace(res, keypoints=np.roll(res.keypoints, 2, axis=0))
 
 
 # ---- configuration and the missing-Olympe error ----------------------------------------------
