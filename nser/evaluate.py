@@ -61,6 +61,8 @@ def fly_one(cfg: dict, pose: str, k: int, flights_dir: str) -> dict:
     name = flight_name(pose, k)
     video = Path(flights_dir) / f"{name}.mp4" if cfg["eval"]["video"] else None
     opts = FlightOptions(monitor=s.monitor, monitor_goal=s.monitor_goal, video=video)
+    anchored = getattr(s.controller, "heading", None) is not None  # keypoint_order=heading
+    before = (s.controller.reordered, s.controller.unanchored) if anchored else (0, 0)
     res = fly(s.backend, s.controller, s.goal, cfg["flight"], pose, seed, opts)
     df = pd.DataFrame(res.rows)
     csv = Path(flights_dir) / f"{name}.csv"
@@ -74,6 +76,15 @@ def fly_one(cfg: dict, pose: str, k: int, flights_dir: str) -> dict:
         "error": res.error,
         "error_source": error_source(cfg["controller"]["name"], s.monitor),
         "dynamics": res.dynamics,  # the run's drone response and command latency (drawn per run)
+        # frames whose keypoint order the car's heading changed, and frames without a yaw
+        **(
+            {
+                "reordered_frames": s.controller.reordered - before[0],
+                "unanchored_frames": s.controller.unanchored - before[1],
+            }
+            if anchored
+            else {}
+        ),
         **log_metrics(csv, res.status, cfg["flight"]["termination"], s.backend.intr.width),
     }
     write_json(Path(flights_dir) / f"{name}.json", summary)  # last: marks the flight done

@@ -170,3 +170,18 @@ def test_heading_order_brings_a_flight_with_a_swapped_split_to_the_goal():
     # the paper's order flies to the image of the goal with the ends exchanged: the car's far side
     assert out["perception"][1] > 1.0, out
     assert out["heading"][0] == "hard" and out["heading"][1] < 0.25 and out["heading"][2] > 10, out
+
+
+def test_evaluation_flights_count_the_frames_the_heading_reordered(tmp_path):
+    from nser import evaluate
+
+    cfg = _resolve(
+        job_config(
+            "evaluate", "camera.width=160", "camera.height=90", "controller.keypoint_order=heading"
+        )
+    )
+    summary = evaluate.fly_one(cfg, "left", 0, str(tmp_path))
+    assert summary["status"] == "hard"
+    assert summary["reordered_frames"] == 0 and summary["unanchored_frames"] == 0  # the oracle
+    plain = _resolve(job_config("evaluate", "camera.width=160", "camera.height=90"))
+    assert "reordered_frames" not in evaluate.fly_one(plain, "left", 0, str(tmp_path))
