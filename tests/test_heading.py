@@ -185,3 +185,19 @@ def test_evaluation_flights_count_the_frames_the_heading_reordered(tmp_path):
     assert summary["reordered_frames"] == 0 and summary["unanchored_frames"] == 0  # the oracle
     plain = _resolve(job_config("evaluate", "camera.width=160", "camera.height=90"))
     assert "reordered_frames" not in evaluate.fly_one(plain, "left", 0, str(tmp_path))
+
+
+def test_flight_heading_keeps_the_end_the_goal_named(caplog):
+    from nser.flight.session import flight_heading
+
+    twin = {"sim": {"car": {"yaw_deg": 0.0}}}
+    assert flight_heading(0.3, None, twin, real=False) == 0.3  # the twin: the goal's own
+    assert flight_heading(0.3, None, twin, real=True) is None  # a real drone needs the compass
+    assert flight_heading(None, 1.0, twin, real=True) == 1.0
+    assert flight_heading(0.1, 1.0, twin, real=True) == 1.0  # the goal named the nose
+    with caplog.at_level("WARNING"):
+        turned = flight_heading(math.pi - 0.1, 1.0, twin, real=True)  # it named the tail
+    assert turned == pytest.approx(wrap_angle(1.0 + math.pi)) and "tail" in caplog.text
+    turned_car = {"sim": {"car": {"yaw_deg": 180.0}}}
+    assert flight_heading(math.pi - 0.1, 1.0, turned_car, real=True) == 1.0
+    assert flight_heading(math.pi, 0.0, twin, real=False) == pytest.approx(-math.pi)

@@ -3,6 +3,7 @@ Shared by ``nser.fly`` and ``nser.evaluate`` (and its worker processes)."""
 
 from __future__ import annotations
 
+import logging
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -16,8 +17,11 @@ from nser.flight.controllers import TeacherController, goal_heading
 from nser.flight.goal import GoalView, capture_goal, capture_goal_view, load_goal, load_goal_heading
 from nser.flight.types import Controller
 from nser.geometry.camera import Intrinsics
+from nser.geometry.heading import wrap_angle
 from nser.perception import build_perception
 from nser.perception.base import Perception
+
+log = logging.getLogger(__name__)
 
 # what the twin's monitor measures the image error against: the controller's goal features, or
 # the oracle's own (true arrival, whatever order the controller's perception gives the keypoints)
@@ -69,6 +73,35 @@ def configured_heading(goal_cfg: Mapping[str, Any]) -> float | None:
     return -math.radians(float(h))
 
 
+def flight_heading(
+    goal_front: float | None, nose: float | None, cfg: Mapping[str, Any], real: bool
+) -> float | None:
+    """The heading (rad, the backend's yaw frame) at which the flights hold the goal's front.
+
+    ``goal_front``: where the goal's front points in the twin it was captured in (or a goal
+    file's ``heading``); ``nose``: ``goal.heading_deg``, the car's nose in the backend's frame.
+    In the twin the goal's own heading serves. A real drone's yaw is the compass's, so it takes
+    ``nose``, turned by 180° when the goal capture named the car's tail its front (its front
+    more than 90° from the twin car's nose, ``sim.car.yaw_deg``): the flights must name the same
+    end as the goal. ``None`` when nothing gives a heading.
+    """
+    if nose is None:
+        return None if real else goal_front
+    if goal_front is None:
+        return nose
+    ref = math.radians(float((cfg.get("sim") or {}).get("car", {}).get("yaw_deg", 0.0)))
+    if not real:
+        ref = nose  # one frame: the configured nose against the goal's own front
+    if abs(wrap_angle(goal_front - ref)) > math.pi / 2:
+        log.warning(
+            "the goal features name the car's tail its front (their front heads %.0f° from the "
+            "car's nose); the flights name the same end, at goal.heading_deg + 180°",
+            math.degrees(abs(wrap_angle(goal_front - ref))),
+        )
+        return wrap_angle(nose + math.pi)
+    return nose
+
+
 def build_controller(
     cfg: Mapping[str, Any],
     perception: Perception | None,
@@ -110,9 +143,7 @@ def build_session(cfg: Mapping[str, Any]) -> Session:
         else:
             view, source = _twin_goal(cfg, cap, gimbal), "captured in the twin"
         goal, heading = view.points, goal_heading(view.points, intr, view.yaw, gimbal)
-    if backend.clock != "sim":
-        heading = None  # a twin capture's heading is the twin's, not the drone's compass
-    heading = configured_heading(goal_cfg) if goal_cfg.get("heading_deg") is not None else heading
+    heading = flight_heading(heading, configured_heading(goal_cfg), cfg, backend.clock != "sim")
     altitude = float(cfg["drone"]["altitude"])
     controller = build_controller(
         cfg["controller"], perception, intr, goal, altitude, gimbal, heading
