@@ -15,6 +15,9 @@ perceval:
   max_frames: null      # evaluate at most this many frames, evenly spread (null: all)
   min_gt_pixels: 60     # at 640 px width: a smaller true car is ignored (not a target)
   keypoint_threshold_px: 10   # at 640 px width: keypoint_within_rate counts frames within it
+  keypoint_order: perception  # perception (the splitter's parts) | heading: the predicted box
+                              #   ordered as controller.keypoint_order=heading flies it, anchored
+                              #   at the true front's heading (runs that recorded the drone's yaw)
   worst: 12             # frames on the worst-frame sheet
   progress: true
 

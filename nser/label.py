@@ -26,7 +26,7 @@ from nser.app.job import cli, to_container
 from nser.core.errors import ConfigError, DataError
 from nser.core.io import atomic_write_text, read_json, write_json
 from nser.core.resume import check_folder, file_sha1, identify_files, without_unkeyed
-from nser.data.runs import check_run, read_table
+from nser.data.runs import YAW_COLUMNS, check_run, read_table
 from nser.flight.controllers import TeacherController, build_perception, goal_heading
 from nser.flight.goal import capture_goal_view, load_goal, load_goal_heading
 from nser.flight.session import configured_heading
@@ -109,10 +109,6 @@ class _Goals:
         if self.c.get("goal", {}).get("heading_deg") is not None:
             return configured_heading(self.c["goal"])
         return None if real else self.view(intr, gimbal)[1]
-
-
-# the drone's yaw in a run's frame table: the twin generator's, the real recorder's
-YAW_COLUMNS = ("drone_yaw", "yaw")
 
 
 def label_material(c: dict) -> dict:

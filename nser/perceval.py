@@ -140,6 +140,7 @@ def run_evaluation(c: dict, out: Path, predictor=None) -> dict[str, Any]:
             min_gt_pixels=float(e.get("min_gt_pixels", MIN_GT_PIXELS)),
             keypoint_threshold_px=float(e.get("keypoint_threshold_px", KEYPOINT_THRESHOLD_PX)),
             worst=int(e.get("worst", 12)),
+            keypoint_order=str(e.get("keypoint_order", "perception")),
             on_frame=lambda: bar.advance(task),
         )
     table = out / "per_frame.csv"

@@ -201,3 +201,69 @@ def test_flight_heading_keeps_the_end_the_goal_named(caplog):
     turned_car = {"sim": {"car": {"yaw_deg": 180.0}}}
     assert flight_heading(math.pi - 0.1, 1.0, turned_car, real=True) == 1.0
     assert flight_heading(math.pi, 0.0, twin, real=False) == pytest.approx(-math.pi)
+
+
+def test_perceval_heading_order_scores_the_box_the_heading_flight_flies_on(tmp_path):
+    """A perception that swaps front and back on every frame: in the paper's order its keypoints
+    are off by the car's length; in the heading order (anchored at the true front with the
+    frame's recorded yaw and gimbal) they are the true ones. A frame whose run recorded no yaw
+    keeps the perception's order and is counted as unanchored."""
+    import cv2
+    import pandas as pd
+
+    from nser.data.ground_truth import read_truth
+    from nser.data.runs import RunWriter
+    from nser.geometry.obb import PART_BACK, PART_FRONT
+    from nser.perception.evaluation import Prediction, evaluate, read_rgb
+    from nser.sim.twin import Twin
+
+    cam = dict(yaml.safe_load((CONF / "camera" / "anafi.yaml").read_text()), width=320, height=180)
+    twin = Twin(yaml.safe_load((CONF / "sim" / "twin.yaml").read_text()), cam, quality="low")
+    twin.set_gimbal(45)
+    run = tmp_path / "runs" / "r0"
+    writer = RunWriter(run, image_format="png")
+    parts = {}
+    for x, y, yaw in [(-1.12, 0.0, 0.0), (-1.0, 0.5, -0.5), (-0.8, -0.6, 0.7), (-1.3, 0.2, -0.2)]:
+        f = twin.render(x, y, 1.1, yaw)
+        assert f.mask.sum() > 200
+        i = writer.add(f.rgb, f.part, {"drone_yaw": yaw, "gimbal_deg": 45.0})
+        parts[i] = f.part
+    intr = twin.intr
+    twin.close()
+    writer.finish({"intrinsics": intr.to_dict(), "gimbal_deg": 45.0})
+    table = pd.read_csv(run / "frames.csv")
+    table.loc[3, "drone_yaw"] = np.nan  # the last frame: no yaw recorded
+    table.to_csv(run / "frames.csv", index=False)
+
+    truths = read_truth(run)
+    assert [t.view is not None for t in truths] == [True, True, True, False]
+    assert truths[1].view.yaw == pytest.approx(-0.5) and truths[1].view.pitch_down == pytest.approx(
+        math.radians(45)
+    )
+    by_frame = {cv2.resize(read_rgb(t.image), (8, 8)).tobytes(): int(t.name) for t in truths}
+
+    def swapped(rgb):
+        part = parts[by_frame[cv2.resize(rgb, (8, 8)).tobytes()]]
+        flip = np.where(part == PART_FRONT, PART_BACK, np.where(part == PART_BACK, PART_FRONT, 0))
+        return Prediction(part > 0, 0.9, flip.astype(np.uint8))
+
+    paper = evaluate(truths, swapped, worst=0)
+    held = evaluate(truths, swapped, worst=0, keypoint_order="heading")
+    errs_paper = [r["keypoint_error_px"] for r in paper.rows]
+    errs_held = [r["keypoint_error_px"] for r in held.rows]
+    assert min(errs_paper) > 10  # a swap costs the car's length
+    assert max(errs_held[:3]) < 1e-6 and errs_held[3] == pytest.approx(errs_paper[3])
+    assert [r["keypoint_anchored"] for r in held.rows] == [True, True, True, False]
+    assert held.summary["unanchored_frames"] == 1 and held.summary["keypoint_order"] == "heading"
+    assert "unanchored_frames" not in paper.summary
+
+    # without a splitter the heading order still orders the mask's box (a frame with no yaw:
+    # no keypoints), and an unknown order is refused
+    def mask_only(rgb):
+        return Prediction(parts[by_frame[cv2.resize(rgb, (8, 8)).tobytes()]] > 0, 0.9)
+
+    bare = evaluate(truths, mask_only, worst=0, keypoint_order="heading")
+    assert [r["keypoint_error_px"] is not None for r in bare.rows] == [True, True, True, False]
+    assert max(r["keypoint_error_px"] for r in bare.rows[:3]) < 1e-6
+    with pytest.raises(ConfigError, match="keypoint_order"):
+        evaluate(truths, mask_only, keypoint_order="nearest")

@@ -20,6 +20,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from nser.core.errors import ConfigError
+from nser.geometry.heading import KEYPOINT_ORDERS
 from nser.sim.textures import CARPET_STYLES
 from nser.sim.trajectories import TRAJECTORIES
 from nser.sim.twin import GIMBAL_RANGE_DEG, QUALITIES, RENDERERS
@@ -173,7 +174,7 @@ RULES: dict[str, Rule] = {
     "flight.wall_timeout_s": Real(gt=0, what="wall-clock ceiling of one flight, s"),
     "flight.monitor_goal": Choice(("controller", "truth")),
     # controller (the teacher's IBVS law and command conversion; zero gains are allowed)
-    "controller.keypoint_order": Choice(("perception", "heading")),
+    "controller.keypoint_order": Choice(KEYPOINT_ORDERS),
     "goal.heading_deg": Real(-3600.0, 3600.0, what="degrees", nullable=True),
     "controller.ibvs.mode": Choice(("reduced", "classical")),
     "controller.ibvs.depth_model": Choice(("ground_plane", "constant")),

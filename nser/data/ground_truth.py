@@ -27,10 +27,21 @@ import pandas as pd
 
 from nser.core.errors import ConfigError
 from nser.data.ingest import IMAGE_SUFFIXES, image_files
+from nser.geometry.camera import Intrinsics
 from nser.geometry.split import split_by_front_point
 
 FORMATS = ("auto", "run", "yolo", "coco", "boxes")
 BOXES_CSV = "boxes.csv"  # plain boxes inside a run folder (imported box labels)
+
+
+@dataclass(frozen=True)
+class View:
+    """The camera of one frame, where the run recorded it: what casts the frame's keypoints onto
+    the ground (the heading order, :mod:`nser.geometry.heading`)."""
+
+    intr: Intrinsics  # at the run's resolution (meta.json)
+    yaw: float  # the drone's yaw, rad
+    pitch_down: float  # the gimbal's tilt below the horizon, rad
 
 
 @dataclass
@@ -45,6 +56,7 @@ class Truth:
     front: tuple[float, float] | None = None  # a front point (continuous px), e.g. annotate's
     rle: np.ndarray | None = field(default=None, repr=False)  # a decoded COCO RLE mask
     run: str = ""  # the run folder's name, for frames read from runs
+    view: View | None = None  # the frame's camera (run folders with the drone's yaw)
 
     @property
     def name(self) -> str:
@@ -419,9 +431,38 @@ def read_run(run: Path) -> list[Truth]:
             f"the run folder {run} holds no ground truth (masks/, labels/ or {BOXES_CSV}); give the "
             "labels with perceval.labels=PATH (YOLO folder, COCO JSON or a box CSV)."
         )
+    views = run_views(run, meta)
     for t in out:
         t.run = run.name
+        t.view = views.get(t.name)
     return out
+
+
+def run_views(run: Path, meta: dict) -> dict[str, View]:
+    """Each frame's :class:`View` (by image stem) from a run's intrinsics (meta.json) and its
+    frame table's yaw and gimbal (the column, else meta's ``gimbal_deg``); empty where the run
+    recorded no yaw (an imported video, a folder of images)."""
+    from nser.data.runs import TABLE_FILES, YAW_COLUMNS, frame_name, read_table
+
+    if "intrinsics" not in meta or not any((run / f).is_file() for f in TABLE_FILES):
+        return {}
+    table = read_table(run)
+    yaw_col = next((k for k in YAW_COLUMNS if k in table.columns), None)
+    if yaw_col is None or "frame" not in table.columns:
+        return {}
+    intr = Intrinsics.from_dict(meta["intrinsics"])
+    gimbal = (
+        table["gimbal_deg"].to_numpy(float)
+        if "gimbal_deg" in table.columns
+        else np.full(len(table), float(meta.get("gimbal_deg", np.nan)))
+    )
+    views = {}
+    for i, yaw, g in zip(
+        table["frame"].astype(int), table[yaw_col].to_numpy(float), gimbal, strict=True
+    ):
+        if np.isfinite(yaw) and np.isfinite(g):
+            views[frame_name(int(i))] = View(intr, float(yaw), float(np.radians(g)))
+    return views
 
 
 def detect_format(labels: Path) -> str:

@@ -86,8 +86,16 @@ class StaleRunError(DataError):
     """A run folder made with another specification or configuration (never mixed in)."""
 
 
+# the drone's yaw (rad) in a run's frame table: the twin generator's, the real recorder's
+YAW_COLUMNS = ("drone_yaw", "yaw")
+
+
+# a run's frame table, in the order read_table looks for it
+TABLE_FILES = ("frames.parquet", "frames.csv")
+
+
 def read_table(run_dir: Path) -> pd.DataFrame:
-    for name, reader in (("frames.parquet", pd.read_parquet), ("frames.csv", pd.read_csv)):
+    for name, reader in zip(TABLE_FILES, (pd.read_parquet, pd.read_csv), strict=True):
         path = run_dir / name
         if path.is_file():
             try:

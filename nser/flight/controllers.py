@@ -17,15 +17,11 @@ import numpy as np
 from nser.core.errors import ConfigError, check_choice
 from nser.flight.types import TEACHER_TERMINATION, Decision
 from nser.geometry.camera import Intrinsics
-from nser.geometry.heading import front_heading, heading_shift
+from nser.geometry.heading import KEYPOINT_ORDERS, front_heading, heading_shift
 from nser.ibvs.commands import CommandConfig
 from nser.ibvs.law import GainSchedule, IBVSController
 from nser.perception import build_perception  # noqa: F401  (the teacher's perception factory)
 from nser.perception.base import Observation, Perception, PerceptionResult
-
-# how the keypoints are ordered: each frame's front/back decision (the paper), or the front
-# held at the heading on the ground that the goal capture gave it (nser.geometry.heading)
-KEYPOINT_ORDERS = ("perception", "heading")
 
 
 def command_config(c: Mapping[str, Any]) -> CommandConfig:

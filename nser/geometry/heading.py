@@ -23,6 +23,10 @@ from numpy.typing import ArrayLike
 
 from nser.geometry.camera import Intrinsics, camera_rotation
 
+# how keypoints are ordered (controller.keypoint_order, perceval.keypoint_order): each frame's
+# front/back decision (the paper), or the front held at a heading on the ground
+KEYPOINT_ORDERS = ("perception", "heading")
+
 # rays this close to the horizon (the z component of a unit ray) give no usable ground point
 MIN_DOWN = 1e-3
 

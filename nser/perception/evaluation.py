@@ -8,7 +8,10 @@ ordered front-first clockwise by its front/back parts (:mod:`nser.geometry.obb`)
   matched in the best cyclic order (the mask's geometry alone, front/back ignored);
 - ``keypoint_error_px``: the ordered keypoints of the predicted part map (segmenter + splitter)
   against those of the true part map (twin part maps, or the true mask split at an annotated
-  front point); a wrong front costs the full swap.
+  front point); a wrong front costs the full swap. With ``keypoint_order="heading"`` the
+  predicted box is ordered as the flights' ``controller.keypoint_order=heading`` orders it,
+  anchored at the true front's heading on the ground (frames whose run recorded the camera's
+  pose): the keypoints the heading-ordered teacher flies on, given a right goal heading.
 
 Each error is the mean distance of the 4 points, in the frame's pixels. Means count a missed car
 as IoU 0; ``*_detected`` means are over the frames where the car was found.
@@ -24,9 +27,10 @@ from typing import Any
 import cv2
 import numpy as np
 
-from nser.core.errors import ConfigError
-from nser.data.ground_truth import Truth, mask_box
+from nser.core.errors import ConfigError, check_choice
+from nser.data.ground_truth import Truth, View, mask_box
 from nser.geometry.camera import pixel_scale
+from nser.geometry.heading import KEYPOINT_ORDERS, front_heading, heading_shift
 from nser.geometry.iou import bbox_iou
 from nser.geometry.obb import (
     PART_BACK,
@@ -96,6 +100,23 @@ def part_ious(pred: np.ndarray, truth: np.ndarray) -> dict[str, float]:
     return {"iou_front": f, "iou_back": b, "part_iou": (f + b) / 2}
 
 
+def heading_keypoints(
+    corners: np.ndarray, view: View, truth_kp: np.ndarray, frame_hw: tuple[int, int]
+) -> np.ndarray | None:
+    """Box ``corners`` (4, 2, clockwise) in the cyclic order whose front on the ground lies
+    nearest the front of ``truth_kp`` (the true keypoints), as
+    :class:`~nser.flight.controllers.TeacherController` orders them against the goal's
+    heading; None where the frame's camera cannot cast them onto the ground."""
+    intr = view.intr
+    if intr.width != frame_hw[1]:
+        intr = intr.scaled(frame_hw[1] / intr.width)
+    heading = front_heading(intr.undistort(truth_kp), intr, view.yaw, view.pitch_down)
+    if heading is None:
+        return None
+    k = heading_shift(intr.undistort(corners), intr, view.yaw, view.pitch_down, heading)
+    return None if k is None else np.roll(np.asarray(corners, float), -k, axis=0)
+
+
 def _box_iou(a: np.ndarray | None, b: np.ndarray | None) -> float:
     if a is None or b is None:
         return 0.0
@@ -113,9 +134,14 @@ class FrameResult:
 
 
 def evaluate_frame(
-    truth: Truth, rgb: np.ndarray, pred: Prediction | None, min_gt_pixels: int
+    truth: Truth,
+    rgb: np.ndarray,
+    pred: Prediction | None,
+    min_gt_pixels: int,
+    keypoint_order: str = "perception",
 ) -> FrameResult:
-    """The per-frame metrics of one prediction against its ground truth."""
+    """The per-frame metrics of one prediction against its ground truth; ``keypoint_order``
+    as :data:`KEYPOINT_ORDERS` (see the module's docstring)."""
     shape = rgb.shape[:2]
     gt_mask = truth.mask(shape)
     gt_box = truth.box
@@ -146,6 +172,7 @@ def evaluate_frame(
         "iou_back": None,
         "part_iou": None,
         "has_parts": False,
+        "keypoint_anchored": None,
     }
     gt_kp = pred_kp = None
     if pred is not None and pred.part is not None:
@@ -170,6 +197,8 @@ def evaluate_frame(
             if gt_part is not None and (gt_part > 0).any():
                 k = keypoints_from_parts(gt_part)
                 gt_kp = None if k is None else k.points
+            if keypoint_order == "heading" and gt_kp is not None and pred is not None:
+                pred_kp, row["keypoint_anchored"] = _heading_order(truth, pred, pred_kp, gt_kp)
             if gt_kp is not None and pred_kp is not None:
                 row["keypoint_error_px"] = keypoint_error(pred_kp, gt_kp)
             row["has_parts"] = gt_part is not None and bool((gt_part > 0).any())
@@ -179,6 +208,23 @@ def evaluate_frame(
     else:
         row["has_keypoints"] = False
     return FrameResult(row, rgb, gt_mask, gt_kp, pred, pred_kp)
+
+
+def _heading_order(
+    truth: Truth, pred: Prediction, pred_kp: np.ndarray | None, gt_kp: np.ndarray
+) -> tuple[np.ndarray | None, bool]:
+    """The heading order's keypoints of a prediction, and whether the heading anchored them
+    (else the splitter's order stands, or none without a splitter)."""
+    if truth.view is None:
+        return pred_kp, False
+    corners = pred_kp
+    if corners is None:
+        box = oriented_box(pred.mask)
+        if box is None:
+            return None, False
+        corners = clockwise(box)
+    kp = heading_keypoints(corners, truth.view, gt_kp, pred.mask.shape)
+    return (pred_kp, False) if kp is None else (kp, True)
 
 
 def badness(row: dict) -> tuple:
@@ -269,10 +315,13 @@ def evaluate(
     keypoint_threshold_px: float = KEYPOINT_THRESHOLD_PX,
     scale_to_width: bool = True,
     worst: int = 12,
+    keypoint_order: str = "perception",
     on_frame: Callable[[], None] | None = None,
 ) -> Evaluation:
     """Run ``predictor`` on every labelled frame and measure it (thresholds stated at 640 px
-    width and scaled to each frame's width unless ``scale_to_width`` is False)."""
+    width and scaled to each frame's width unless ``scale_to_width`` is False);
+    ``keypoint_order``: the predicted keypoints' order (the module's docstring)."""
+    check_choice("perceval.keypoint_order", keypoint_order, KEYPOINT_ORDERS)
 
     def scaled(v: float, width: int, power: int) -> float:
         return v * pixel_scale(width) ** power if scale_to_width else v
@@ -282,7 +331,7 @@ def evaluate(
     for i, t in enumerate(truths):
         rgb = read_rgb(t.image)
         min_px = max(1, int(round(scaled(min_gt_pixels, rgb.shape[1], 2))))
-        res = evaluate_frame(t, rgb, predictor(rgb), min_px)
+        res = evaluate_frame(t, rgb, predictor(rgb), min_px, keypoint_order)
         rows.append(res.row)
         if worst > 0 and not res.row["ignored"]:
             kept.append((badness(res.row), i, res))
@@ -292,6 +341,9 @@ def evaluate(
             on_frame()
     summary = summarise(rows, lambda w: scaled(keypoint_threshold_px, w, 1))
     summary["keypoint_threshold_px_at_640"] = keypoint_threshold_px
+    summary["keypoint_order"] = keypoint_order
+    if keypoint_order == "heading":
+        summary["unanchored_frames"] = sum(r["keypoint_anchored"] is False for r in rows)
     return Evaluation(rows, summary, [e[2] for e in kept])
 
 
