@@ -48,11 +48,13 @@ class ColourSegmenter:
 
     def __init__(self) -> None:
         self.shapes: list[tuple[int, int]] = []
+        self.nears: list[tuple | None] = []
 
-    def __call__(self, rgb: np.ndarray) -> Segmentation | None:
+    def __call__(self, rgb: np.ndarray, near: tuple | None = None) -> Segmentation | None:
         from nser.data.runs import mask_polygon
 
         self.shapes.append(rgb.shape[:2])
+        self.nears.append(near)
         m = (rgb[..., 0] > 200) & (rgb[..., 1] < 60)
         if not m.any():
             return None
@@ -133,6 +135,23 @@ def test_window_falls_back_to_the_full_frame():
     assert seg(blank) is None and seg.box is None
     seg.reset()
     assert seg.window is None
+    # each search after a detection was told where the car last was; the first was not
+    assert full.nears[0] is None and all(n is not None for n in full.nears[1:])
+
+
+def test_search_keeps_the_instance_nearest_the_last_box():
+    from nser.perception.yolo import pick_instance
+
+    boxes = np.array([[10, 10, 30, 20], [150, 80, 190, 100], [40, 12, 60, 22]], float)
+    conf = np.array([0.6, 0.9, 0.7])
+    assert pick_instance(boxes, conf) == 1  # no last box: the most confident
+    assert pick_instance(boxes, conf, near=(12, 9, 32, 21)) == 0  # the car, not the mat
+    assert pick_instance(boxes, conf, near=(45, 10, 65, 20)) == 2
+    assert pick_instance(boxes[:1], conf[:1], near=(150, 80, 190, 100)) == 0  # the only one
+    # equally near: the more confident
+    assert (
+        pick_instance(np.array([[0, 0, 10, 10], [20, 0, 30, 10]]), [0.5, 0.8], (10, 0, 20, 10)) == 1
+    )
 
 
 @pytest.mark.slow

@@ -3,7 +3,8 @@ frame is segmented on a square crop around the last detection at a smaller input
 320² instead of 640×384: 2.4× fewer pixels at the same pixel scale), with a full-frame search
 when the window finds nothing, when the mask touches the window's edge (the car may go on
 outside it), when there is no last detection (first frame, after a loss) or when the window
-would be as large as the frame.
+would be as large as the frame. A search that follows a detection keeps the instance nearest
+the last box (:func:`nser.perception.yolo.pick_instance`), not the most confident one.
 
 The window's result is mapped back to the frame exactly: its mask is pasted at the window's
 offset into an all-background frame mask, its polygon shifted by the offset; nothing is resized
@@ -93,8 +94,9 @@ def paste(seg, win: Window, frame_hw: tuple[int, int]):
 
 
 class WindowedSegmenter:
-    """``search`` (the full-frame segmenter) and ``track`` (the same network at the window's
-    input size) as one segmenter: frame → Segmentation or None, like each of them.
+    """``search`` (the full-frame segmenter, called as ``search(rgb, near=last box or None)``)
+    and ``track`` (the same network at the window's input size) as one segmenter: frame →
+    Segmentation or None, like each of them.
 
     ``side``: the window's side in frame pixels (keep the search's pixel scale: the track input
     size × max(H, W) / the search input size); ``margin``: room round the last box, as a
@@ -145,6 +147,6 @@ class WindowedSegmenter:
             return seg
         self.window = None
         self.searches += 1
-        seg = self.search(rgb)
+        seg = self.search(rgb, near=self.box)
         self.box = mask_box(seg.mask) if seg is not None else None
         return seg

@@ -1,6 +1,9 @@
 """YOLO11n-seg through ultralytics: the model builder (offline) and the inference wrapper the
 teacher uses (confidence gate 0.75, best instance, full-resolution mask,
 its boundary refined on the frame's edges by a guided filter: :mod:`nser.perception.refine`).
+The best instance is the most confident one, or, when the caller knows where the car last was
+(the tracking window's full-frame search), the one nearest that box: a car-like patch of the
+floor that outscores the car elsewhere in the frame does not take the flight.
 
 Models are built from ``yolo11n-seg.yaml`` (no pretrained weights exist offline) or from a
 ``.pt`` file the user gives; a ``.pt`` name that is not on disk is refused before ultralytics can
@@ -110,6 +113,21 @@ def exported_yolo(weights: str | None, runtime: str, input_hw: tuple[int, int]) 
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     return target
+
+
+def pick_instance(
+    boxes: np.ndarray, confidences: np.ndarray, near: tuple[float, ...] | None = None
+) -> int:
+    """Index of the instance to follow among ``boxes`` (N, 4) xyxy above the gate: the most
+    confident, or with ``near`` (the last box, xyxy) the one whose centre lies nearest its
+    centre (confidence breaks a tie)."""
+    conf = np.asarray(confidences, float).reshape(-1)
+    if near is None or len(conf) < 2:
+        return int(np.argmax(conf))
+    b = np.asarray(boxes, float).reshape(-1, 4)
+    n = np.asarray(near, float).reshape(4)
+    d = np.hypot((b[:, 0] + b[:, 2] - n[0] - n[2]) / 2, (b[:, 1] + b[:, 3] - n[1] - n[3]) / 2)
+    return int(np.lexsort((-conf, d))[0])
 
 
 @dataclass
@@ -264,12 +282,18 @@ class YoloSegmenter:
         # long as the process, so a Ctrl-C always reaches the landing code
         _OPENVINO_MODELS.append(self.model)
 
-    def __call__(self, rgb: np.ndarray) -> Segmentation | None:
+    def __call__(
+        self, rgb: np.ndarray, near: tuple[int, int, int, int] | None = None
+    ) -> Segmentation | None:
+        """The car in ``rgb``: the instance :func:`pick_instance` picks (``near``: where the
+        car last was, xyxy frame pixels), or None when none passes the gate."""
         bgr = cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR)  # ultralytics treats arrays as BGR
         r = self._predict(bgr)
         if r.masks is None or r.boxes is None or len(r.boxes) == 0:
             return None
-        i = int(r.boxes.conf.argmax())
+        i = pick_instance(
+            r.boxes.xyxy.float().cpu().numpy(), r.boxes.conf.float().cpu().numpy(), near
+        )
         m = r.masks.data[i].float().cpu().numpy() > 0.5  # .float(): bf16 has no numpy type
         logits = getattr(r, "mask_logits", None)
         if self.refine_radius and logits is not None:
