@@ -234,11 +234,15 @@ def test_yolo_runtimes_match_torch(tmp_path, runtime):
     """The same weights under onnxruntime / OpenVINO segment as torch does."""
     if runtime == "openvino":
         pytest.importorskip("openvino")
+    import torch
     from ultralytics import YOLO
 
     from nser.perception.yolo import YoloSegmenter, mask_iou
 
     weights = tmp_path / "untrained.pt"
+    # seeded: an untrained net's best instances can tie to 1e-6, and a runtime's rounding may
+    # then pick the other one (one random draw in five failed here)
+    torch.manual_seed(0)
     YOLO("yolo11n-seg.yaml", task="segment").save(str(weights))
     rgb = _frame(100, 60)
     kw = {"conf": 0.0, "refine_radius": 0}
