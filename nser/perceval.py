@@ -5,7 +5,8 @@ The frames are a run folder (twin, recorded or imported by ``nser.ingest``), a d
 boxes.csv) or ``perceval.labels`` (YOLO-seg or YOLO box txt files, COCO JSON, plain boxes; see
 :mod:`nser.data.ground_truth`). The perception under test is the learned teacher's front end:
 the YOLO weights given (``perception.yolo_weights``) and, when a splitter checkpoint is given,
-the mask splitter, whose part map orders the keypoints. Writes ``per_frame.csv``,
+the mask splitter, whose part map orders the keypoints (``perceval.keypoint_order=heading``: the
+heading on the ground orders them, as the heading-ordered teacher flies). Writes ``per_frame.csv``,
 ``worst_frames.png`` and the means in ``summary.json``.
 """
 
