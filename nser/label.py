@@ -29,7 +29,7 @@ from nser.core.resume import check_folder, file_sha1, identify_files, without_un
 from nser.data.runs import YAW_COLUMNS, check_run, read_table
 from nser.flight.controllers import TeacherController, build_perception, goal_heading
 from nser.flight.goal import capture_goal_view, load_goal, load_goal_heading
-from nser.flight.session import configured_heading
+from nser.flight.session import configured_heading, flight_heading
 from nser.geometry.camera import Intrinsics
 from nser.perception.base import Observation
 
@@ -104,11 +104,12 @@ class _Goals:
         return self.cache[key]
 
     def heading(self, intr: Intrinsics, gimbal: float, real: bool) -> float | None:
-        """The car's heading in the yaw frame of a run: ``goal.heading_deg`` where given; else
-        the goal's, on twin runs only (a real run's yaw is the compass's)."""
-        if self.c.get("goal", {}).get("heading_deg") is not None:
-            return configured_heading(self.c["goal"])
-        return None if real else self.view(intr, gimbal)[1]
+        """The car's heading in the yaw frame of a run, by the flights' rule
+        (:func:`~nser.flight.session.flight_heading`): ``goal.heading_deg`` where given, turned
+        by 180° when the goal names the car's tail its front; else the goal's own, on twin runs
+        only (a real run's yaw is the compass's)."""
+        front = self.view(intr, gimbal)[1]
+        return flight_heading(front, configured_heading(self.c.get("goal") or {}), self.c, real)
 
 
 def label_material(c: dict) -> dict:
@@ -158,7 +159,9 @@ def label_run(run: Path, c: dict, goals: _Goals, meta: dict | None = None) -> pd
         c["controller"],
         float(meta.get("altitude", c["drone"]["altitude"])),
         gimbal,
-        goals.heading(intr, gimbal, real),
+        goals.heading(intr, gimbal, real)
+        if c["controller"].get("keypoint_order") == "heading"
+        else None,
     )
     ctrl.reset()
     table = read_table(run)

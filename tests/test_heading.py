@@ -203,6 +203,26 @@ def test_flight_heading_keeps_the_end_the_goal_named(caplog):
     assert flight_heading(math.pi, 0.0, twin, real=False) == pytest.approx(-math.pi)
 
 
+def test_label_heading_follows_the_flights_rule(tmp_path):
+    """``nser.label`` holds the end the goal named, as the flights do: a goal file whose front
+    heads at the twin car's tail with ``goal.heading_deg`` given labels real runs at the nose's
+    heading turned by 180°; twin runs take the goal's own heading."""
+    from nser.label import _Goals
+
+    intr = Intrinsics.from_hfov(320, 180, 69.0)
+    goal = tmp_path / "goal.json"
+    pts = np.array([[100.0, 80.0], [140.0, 80.0], [140.0, 120.0], [100.0, 120.0]])
+    save_goal(goal, pts, intr, heading=math.pi - 0.1)  # the capture named the car's tail
+    base = {"goal": {"file": str(goal), "heading_deg": None}, "sim": {"car": {"yaw_deg": 0.0}}}
+    assert _Goals(base, {}).heading(intr, 45.0, real=False) == pytest.approx(math.pi - 0.1)
+    assert _Goals(base, {}).heading(intr, 45.0, real=True) is None
+    compass = {**base, "goal": {"file": str(goal), "heading_deg": 90.0}}
+    nose = configured_heading(compass["goal"])
+    assert _Goals(compass, {}).heading(intr, 45.0, real=True) == pytest.approx(
+        wrap_angle(nose + math.pi)
+    )
+
+
 def test_perceval_heading_order_scores_the_box_the_heading_flight_flies_on(tmp_path):
     """A perception that swaps front and back on every frame: in the paper's order its keypoints
     are off by the car's length; in the heading order (anchored at the true front with the

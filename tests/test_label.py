@@ -103,7 +103,8 @@ def test_label_with_the_heading_order_reads_the_runs_yaw(teacher_runs, labels, t
     cols = ["run", "frame", "cmd_roll", "cmd_pitch", "cmd_yaw"]
     a, b = pd.read_csv(labels)[cols], pd.read_csv(out / "labels.csv")[cols]
     assert len(a) > 60 and a.equals(b)
-    # a heading given the other way round turns every frame's order: other commands
+    # a compass heading against the goal's own front: the goal named the other end, so the
+    # labels hold the goal's end (the flights' rule, nser.flight.session.flight_heading)
     res = run_job(
         "label",
         f"label.source={teacher_runs}",
@@ -114,7 +115,7 @@ def test_label_with_the_heading_order_reads_the_runs_yaw(teacher_runs, labels, t
     )
     assert res.returncode == 0, res.stderr[-3000:]
     c = pd.read_csv(tmp_path / "flipped" / "labels.csv")[cols]
-    assert (c[cols[2:]].to_numpy() != a[cols[2:]].to_numpy()).any(axis=1).mean() > 0.5
+    assert a.equals(c) and "tail" in res.stdout + res.stderr
 
 
 def test_label_skips_frames_without_a_target(tmp_path):
