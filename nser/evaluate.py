@@ -85,10 +85,20 @@ def fly_one(cfg: dict, pose: str, k: int, flights_dir: str) -> dict:
             if anchored
             else {}
         ),
+        **served_counts(df),
         **log_metrics(csv, res.status, cfg["flight"]["termination"], s.backend.intr.width),
     }
     write_json(Path(flights_dir) / f"{name}.json", summary)  # last: marks the flight done
     return summary
+
+
+def served_counts(df: pd.DataFrame) -> dict:
+    """``{"served_frames": {path: frames}}`` of a flight log whose perception has a tracking
+    window (how each frame's car mask was found); empty for one without."""
+    paths = df["served"].fillna("").astype(str) if "served" in df else pd.Series([], dtype=str)
+    paths = paths[paths != ""]
+    counts = {str(k): int(v) for k, v in paths.value_counts().items()}
+    return {"served_frames": counts} if counts else {}
 
 
 DOMAIN_GROUPS = ("sim", "camera")  # what a student checkpoint brings from its training data

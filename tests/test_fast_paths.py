@@ -101,8 +101,12 @@ def test_windowed_equals_full_frame_where_the_car_is_inside():
     full, track = ColourSegmenter(), ColourSegmenter()
     seg = WindowedSegmenter(full, track, side=64, margin=0.25)
     frames = [_frame(100 + 3 * i, 60 - 2 * i, i) for i in range(4)]
-    outs = [seg(f) for f in frames]
+    outs, served = [], []
+    for f in frames:
+        outs.append(seg(f))
+        served.append(seg.served)
     assert seg.searches == 1 and seg.hits == 3  # the first frame searches, then it tracks
+    assert served == ["search", "window", "window", "window"]
     assert track.shapes == [(64, 64)] * 3
     for f, out in zip(frames, outs, strict=True):
         ref = full(f)
@@ -124,6 +128,7 @@ def test_window_falls_back_to_the_full_frame():
     # the car jumped far away: the window sees nothing → a full-frame search finds it
     out = seg(_frame(160, 40))
     assert seg.searches == 2 and seg.hits == 0 and out is not None
+    assert seg.served == "search_near"  # told where the car last was
     assert abs(mask_box(out.mask)[0] - 140) < 8
     # the car moved so that its mask reaches the window's inner edge → full search
     seg.box = (100, 40, 136, 80)
@@ -134,9 +139,36 @@ def test_window_falls_back_to_the_full_frame():
     blank = np.zeros((H, W, 3), np.uint8)
     assert seg(blank) is None and seg.box is None
     seg.reset()
-    assert seg.window is None
+    assert seg.window is None and seg.served is None
     # each search after a detection was told where the car last was; the first was not
     assert full.nears[0] is None and all(n is not None for n in full.nears[1:])
+
+
+def test_learned_perception_and_flight_log_name_how_each_frame_was_served():
+    """The window's path reaches the perception's result, and a flight log's ``served`` column
+    adds up in the flight summary (which frames a jump to another instance came through)."""
+    import pandas as pd
+
+    from nser.evaluate import served_counts
+    from nser.perception.base import Observation
+    from nser.perception.learned import LearnedPerception
+
+    class ColumnSplitter:  # front: the mask's left half
+        def predict(self, rgb, mask):
+            cols = np.arange(mask.shape[1])[None, :] < mask.nonzero()[1].mean()
+            return np.where(mask, np.where(cols, 1, 2), 0).astype(np.uint8)
+
+    seg = WindowedSegmenter(ColourSegmenter(), ColourSegmenter(), side=64, margin=0.25)
+    per = LearnedPerception(seg, ColumnSplitter(), W)
+    frames = [_frame(100, 60), _frame(103, 58), _frame(160, 40), np.zeros((H, W, 3), np.uint8)]
+    res = [per(Observation(t=0.1 * i, rgb=f)) for i, f in enumerate(frames)]
+    # first frame: no last box; then the window; the jump and the loss: searches told the box
+    assert [r.served for r in res] == ["search", "window", "search_near", "search_near"]
+    assert [r.found for r in res] == [True, True, True, False]
+    log = pd.DataFrame({"served": [r.served or "" for r in res]})
+    assert served_counts(log) == {"served_frames": {"search_near": 2, "search": 1, "window": 1}}
+    assert served_counts(pd.DataFrame({"served": ["", ""]})) == {}  # no window: nothing added
+    assert served_counts(pd.DataFrame({"t": [0.0]})) == {}
 
 
 def test_search_keeps_the_instance_nearest_the_last_box():

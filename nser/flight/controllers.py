@@ -125,7 +125,7 @@ class TeacherController:
             res = self._anchor(res, obs)
         self.last = res
         step = self.law.compute(self.intr.undistort(res.keypoints))
-        return Decision.from_step(step, res.keypoints)
+        return Decision.from_step(step, res.keypoints, res.served)
 
 
 def goal_heading(goal: np.ndarray, intr: Intrinsics, yaw: float, gimbal_deg: float) -> float | None:

@@ -185,6 +185,7 @@ def fly(
                 "error_px": np.nan if err_m is None else err_m,
                 "ctrl_ms": 1000.0 * ctrl_s,
                 "delay_ms": 1000.0 * delay,
+                "served": d.served or "",  # window / search_near / search (tracking window)
                 **_kp_cols("kp_", kp_m),
                 **_kp_cols("goal_", goal),
             }

@@ -35,11 +35,15 @@ class Decision:
     cond: float | None
     valid: bool
     reason: str = "ok"
+    served: str | None = None  # the tracking window's path for this frame, where there is one
 
     @classmethod
-    def from_step(cls, step: ControlStep, keypoints: np.ndarray | None) -> Decision:
+    def from_step(
+        cls, step: ControlStep, keypoints: np.ndarray | None, served: str | None = None
+    ) -> Decision:
         """The decision of an IBVS law step on these keypoints (fields by name, never by order)."""
         return cls(
+            served=served,
             pcmd=step.pcmd,
             v=step.v,
             keypoints=keypoints,

@@ -31,6 +31,7 @@ class PerceptionResult:
     part: np.ndarray | None = None  # 0/1/2 map the keypoints came from
     rule: str | None = None  # which ordering rule was used (nser.geometry.obb.OrderRule)
     confidence: float | None = None
+    served: str | None = None  # how the car mask was found (nser.perception.window.SERVED_PATHS)
 
     @property
     def found(self) -> bool:

@@ -79,14 +79,15 @@ class LearnedPerception:
         if obs.rgb is None:
             raise DataError("perception=learned needs RGB frames, and the backend gave none.")
         mask, confidence = self._mask(obs)
+        served = getattr(self.segmenter, "served", None)  # the tracking window's path
         if mask is None or int(mask.sum()) < self.min_pixels:
-            return PerceptionResult(None)
+            return PerceptionResult(None, served=served)
         part = self.splitter.predict(obs.rgb, mask)
         kp = keypoints_from_parts(part, prev=self._prev)
         if kp is None:
-            return PerceptionResult(None, part, confidence=confidence)
+            return PerceptionResult(None, part, confidence=confidence, served=served)
         self._prev = kp.points
-        return PerceptionResult(kp.points, part, str(kp.rule.value), confidence)
+        return PerceptionResult(kp.points, part, str(kp.rule.value), confidence, served)
 
 
 def build_splitter(checkpoint: str, cfg: Mapping[str, Any], frame_hw: tuple[int, int]):

@@ -93,6 +93,12 @@ def paste(seg, win: Window, frame_hw: tuple[int, int]):
     return replace(seg, mask=full(seg.mask), polygon=poly, raw_mask=full(seg.raw_mask))
 
 
+SERVED_PATHS = ("window", "search_near", "search")
+"""How a frame was segmented: on the window; by the full-frame search told the last box (it
+keeps the instance nearest it); by the full-frame search with no last box (first frame, after
+a loss: the most confident instance)."""
+
+
 class WindowedSegmenter:
     """``search`` (the full-frame segmenter, called as ``search(rgb, near=last box or None)``)
     and ``track`` (the same network at the window's input size) as one segmenter: frame →
@@ -101,7 +107,8 @@ class WindowedSegmenter:
     ``side``: the window's side in frame pixels (keep the search's pixel scale: the track input
     size × max(H, W) / the search input size); ``margin``: room round the last box, as a
     fraction of its long side; ``edge_px``: a mask this close to an inner window side sends
-    the frame to the full search. ``hits`` / ``searches`` count how each frame was served.
+    the frame to the full search. ``hits`` / ``searches`` count how each frame was served;
+    ``served`` names the last frame's path (one of :data:`SERVED_PATHS`).
     """
 
     def __init__(
@@ -122,9 +129,10 @@ class WindowedSegmenter:
         self.box: tuple[int, int, int, int] | None = None
         self.window: Window | None = None  # the window of the last frame (None: full frame)
         self.hits = self.searches = 0
+        self.served: str | None = None
 
     def reset(self) -> None:
-        self.box, self.window = None, None
+        self.box, self.window, self.served = None, None, None
 
     def _in_window(self, rgb: np.ndarray):
         hw = rgb.shape[:2]
@@ -144,9 +152,11 @@ class WindowedSegmenter:
         seg = self._in_window(rgb)
         if seg is not None:
             self.hits += 1
+            self.served = "window"
             return seg
         self.window = None
         self.searches += 1
+        self.served = "search" if self.box is None else "search_near"
         seg = self.search(rgb, near=self.box)
         self.box = mask_box(seg.mask) if seg is not None else None
         return seg
