@@ -160,16 +160,13 @@ def run_evaluation(c: dict, out: Path, predictor=None) -> dict[str, Any]:
         )
     log.info(
         "perception on %d frames: detection %s, box IoU %s, mask IoU %s, keypoint error %s px, "
-        "part IoU %s%s",
+        "part IoU %s",
         s["frames"],
         _pct(s["detection_rate"]),
         _num(s["box_iou"]),
         _num(s["mask_iou"]),
         _num(s["keypoint_error_px"]),
         _num(s["part_iou"]),
-        ""
-        if s["part_iou_heading"] is None
-        else f", parts implied by the heading order {_num(s['part_iou_heading'])}",
     )
     return {
         "source": str(e["source"]),

@@ -296,17 +296,3 @@ def test_quad_iou_collinear_diagonal_is_zero() -> None:
     line = np.array([[0.0, 0.0], [1.0, 1.0], [2.0, 2.0], [3.0, 3.0]])
     assert quad_iou(line, line) == 0.0
     assert bbox_iou(line, line) == 1.0  # its axis-aligned box is a 3×3 square
-
-
-def test_parts_from_keypoints_split_the_mask_at_the_box_middle():
-    from nser.geometry.obb import PART_BACK, PART_FRONT, parts_from_keypoints
-
-    mask = np.zeros((40, 60), bool)
-    mask[10:30, 10:50] = True  # a car 40 px long, its front to the right
-    kp = np.array([[49, 10], [49, 29], [10, 29], [10, 10]], float)  # front edge x = 49
-    parts = parts_from_keypoints(mask, kp)
-    assert set(np.unique(parts[~mask])) == {0}
-    assert (parts[10:30, 30:50] == PART_FRONT).all() and (parts[10:30, 10:30] == PART_BACK).all()
-    # the same box in the other order names the other end
-    flipped = parts_from_keypoints(mask, np.roll(kp, 2, axis=0))
-    assert (flipped[mask] == np.where(parts[mask] == PART_FRONT, PART_BACK, PART_FRONT)).all()

@@ -276,12 +276,6 @@ def test_perceval_heading_order_scores_the_box_the_heading_flight_flies_on(tmp_p
     assert [r["keypoint_anchored"] for r in held.rows] == [True, True, True, False]
     assert held.summary["unanchored_frames"] == 1 and held.summary["keypoint_order"] == "heading"
     assert "unanchored_frames" not in paper.summary
-    # the splitter's swapped parts score near 0; the parts the heading order implies (the mask
-    # split at the ordered box's middle) nearly the truth's, 0 where unanchored
-    assert paper.summary["part_iou"] < 0.2 and paper.summary["part_iou_heading"] is None
-    implied = [r["part_iou_heading"] for r in held.rows]
-    assert min(implied[:3]) > 0.8 and implied[3] is None
-    assert held.summary["part_iou_heading"] == pytest.approx(sum(implied[:3]) / 4)
 
     # without a splitter the heading order still orders the mask's box (a frame with no yaw:
     # no keypoints), and an unknown order is refused

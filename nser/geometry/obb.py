@@ -212,19 +212,3 @@ def keypoints_from_parts(
         prev,
         mask_c=mask_centroid(blob),
     )
-
-
-def parts_from_keypoints(mask: ArrayLike, keypoints: ArrayLike) -> np.ndarray:
-    """The part map that ordered keypoints [front_1, front_2, back_2, back_1] imply for a mask:
-    its pixels on the front side of the box's middle (the line through the midpoints of the
-    long sides) are front, the others back. The twin's true parts split the car at its
-    footprint centre, which this line approximates on screen."""
-    m = _binary(mask) > 0
-    kp = np.asarray(keypoints, dtype=float).reshape(4, 2)
-    front, back = kp[:2].mean(axis=0), kp[2:].mean(axis=0)
-    centre = (front + back) / 2.0
-    ys, xs = np.nonzero(m)
-    side = (xs - centre[0]) * (front[0] - back[0]) + (ys - centre[1]) * (front[1] - back[1])
-    out = np.zeros(m.shape, np.uint8)
-    out[ys, xs] = np.where(side >= 0, PART_FRONT, PART_BACK)
-    return out

@@ -38,7 +38,6 @@ from nser.geometry.obb import (
     clockwise,
     keypoints_from_parts,
     oriented_box,
-    parts_from_keypoints,
 )
 from nser.perception.yolo import mask_iou
 
@@ -174,7 +173,6 @@ def evaluate_frame(
         "part_iou": None,
         "has_parts": False,
         "keypoint_anchored": None,
-        "part_iou_heading": None,
     }
     gt_kp = pred_kp = None
     if pred is not None and pred.part is not None:
@@ -206,10 +204,6 @@ def evaluate_frame(
             row["has_parts"] = gt_part is not None and bool((gt_part > 0).any())
             if row["has_parts"] and pred is not None and pred.part is not None:
                 row.update(part_ious(pred.part, gt_part))
-            if row["has_parts"] and row["keypoint_anchored"]:
-                # the parts the heading order implies: the mask split at the ordered box's middle
-                implied = parts_from_keypoints(pred.mask, pred_kp)
-                row["part_iou_heading"] = part_ious(implied, gt_part)["part_iou"]
         row["has_keypoints"] = gt_kp is not None
     else:
         row["has_keypoints"] = False
@@ -269,10 +263,6 @@ def summarise(rows: Sequence[dict], threshold_px: Callable[[int], float]) -> dic
     if not any(r["part_iou"] is not None for r in parts):
         parts = []
 
-    heading_parts = [r for r in cars if r.get("has_parts")]
-    if not any(r.get("part_iou_heading") is not None for r in heading_parts):
-        heading_parts = []
-
     def part(r: dict, key: str) -> float:
         return 0.0 if r[key] is None else float(r[key])
 
@@ -300,9 +290,6 @@ def summarise(rows: Sequence[dict], threshold_px: Callable[[int], float]) -> dic
         "part_iou_detected": _mean(r["part_iou"] for r in parts if r["part_iou"] is not None),
         "iou_front": _mean(part(r, "iou_front") for r in parts),
         "iou_back": _mean(part(r, "iou_back") for r in parts),
-        # keypoint_order=heading: the parts the heading-ordered box implies (a frame with true
-        # parts and none implied, a miss or an unanchored frame, counts 0)
-        "part_iou_heading": _mean(part(r, "part_iou_heading") for r in heading_parts),
     }
 
 
