@@ -38,7 +38,7 @@ from nser.flight.disturbance import CommandDisturbance, DisturbanceConfig
 from nser.sim.drone import DroneParams, DroneState, KinematicDrone
 from nser.sim.textures import CARPET_STYLES
 from nser.sim.trajectories import follow, make_waypoints, reached
-from nser.sim.twin import Twin, check_scene
+from nser.sim.twin import Twin, check_scene, run_scene
 
 log = logging.getLogger(__name__)
 
@@ -173,11 +173,7 @@ def _twin(sim: dict, camera: dict, quality: str, carpet: tuple | None, distracto
         return _TWINS[key]
     while len(_TWINS) >= MAX_TWINS:
         _TWINS.popitem(last=False)[1].close()
-    s = dict(sim)
-    s["distractors"] = distractors
-    if carpet is not None:
-        s["carpet"] = {"style": carpet[0], "seed": carpet[1]}
-    _TWINS[key] = Twin(s, camera, quality=quality)
+    _TWINS[key] = Twin(run_scene(sim, carpet, distractors), camera, quality=quality)
     return _TWINS[key]
 
 
@@ -249,8 +245,10 @@ def _teacher_flight(spec: dict, twin: Twin, cfg: dict, writer: RunWriter) -> dic
 
     backend = TwinBackend(cfg["sim"], cfg["camera"], cfg["drone"], twin=twin)
     perception = build_perception(cfg["perception"], twin.intr)
+    # one goal per scene: a randomised scene (sim=twin_random) is a new car and room each run
     key = (
         config_key({g: cfg[g] for g in ("sim", "camera", "drone", "perception")}),
+        config_key(twin.describe()),
         spec["gimbal_deg"],
         spec["quality"],
     )

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import logging
 import math
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
@@ -25,7 +26,13 @@ from omegaconf import DictConfig
 from nser.app.job import cli, to_container
 from nser.core.errors import ConfigError, DataError
 from nser.core.io import atomic_write_text, read_json, write_json
-from nser.core.resume import check_folder, file_sha1, identify_files, without_unkeyed
+from nser.core.resume import (
+    check_folder,
+    config_key,
+    file_sha1,
+    identify_files,
+    without_unkeyed,
+)
 from nser.data.runs import YAW_COLUMNS, check_run, read_table
 from nser.flight.controllers import TeacherController, build_perception, goal_heading
 from nser.flight.goal import capture_goal_view, load_goal, load_goal_heading
@@ -75,40 +82,100 @@ def bounds_markdown(b: dict, title: str = "Labelled") -> str:
     return head + f"| {title} | {vals} |\n"
 
 
+def run_scene_of(meta: Mapping[str, Any] | None) -> tuple | None:
+    """A randomised twin run's scene as :mod:`nser.generate` recorded it: ((carpet style, seed),
+    distractors, quality); ``None`` for a run of a fixed scene or not from the twin."""
+    meta = meta or {}
+    carpet = meta.get("carpet")
+    if meta.get("source") != "twin" or not (meta.get("scene") or {}).get("draw"):
+        return None
+    if not (isinstance(carpet, list) and len(carpet) == 2):
+        return None
+    spec = meta.get("spec") or {}
+    return (
+        (str(carpet[0]), int(carpet[1])),
+        int(spec.get("distractors", 0)),
+        str(meta.get("quality", "low")),
+    )
+
+
 class _Goals:
-    """Goal features per (resolution, gimbal): from goal.file, or captured in the twin; with the
-    car's heading there (rad, the twin's yaw frame) for ``controller.keypoint_order=heading``."""
+    """Goal features per (resolution, gimbal, scene): from goal.file, or captured in the twin;
+    with the car's heading there (rad, the twin's yaw frame) for
+    ``controller.keypoint_order=heading``. A run of a randomised scene (``sim=twin_random``: a
+    new car and room each run) is labelled against the goal captured in its own scene, rebuilt
+    from its meta, as its teacher flight was flown: one goal file is one scene's."""
 
     def __init__(self, c: dict, perception_cfg: dict) -> None:
         self.c, self.pcfg, self.cache = c, perception_cfg, {}
+        self._warned = False
 
-    def get(self, intr: Intrinsics, gimbal: float) -> np.ndarray:
-        return self.view(intr, gimbal)[0]
+    def get(self, intr: Intrinsics, gimbal: float, meta: Mapping | None = None) -> np.ndarray:
+        return self.view(intr, gimbal, meta)[0]
 
-    def view(self, intr: Intrinsics, gimbal: float) -> tuple[np.ndarray, float | None]:
-        key = (intr.width, intr.height, gimbal)
-        if key not in self.cache:
-            f = self.c.get("goal", {}).get("file")
-            if f:
-                self.cache[key] = (load_goal(Path(f), intr), load_goal_heading(Path(f)))
-            else:
-                from nser.flight.backends import TwinBackend
-
-                cam = dict(self.c["camera"], width=intr.width, height=intr.height)
-                be = TwinBackend(self.c["sim"], cam, self.c["drone"])
-                try:
-                    v = capture_goal_view(be, build_perception(self.pcfg, be.intr), gimbal)
-                finally:
-                    be.close()
-                self.cache[key] = (v.points, goal_heading(v.points, intr, v.yaw, gimbal))
+    def view(
+        self, intr: Intrinsics, gimbal: float, meta: Mapping | None = None
+    ) -> tuple[np.ndarray, float | None]:
+        scene = run_scene_of(meta)
+        key = (intr.width, intr.height, gimbal, scene)
+        if key in self.cache:
+            return self.cache[key]
+        f = self.c.get("goal", {}).get("file")
+        if scene is not None:
+            self._check_sim(meta)
+            if f and not self._warned:
+                log.info(
+                    "goal.file=%s is not used for runs of randomised scenes: each is labelled "
+                    "against the goal captured in its own scene",
+                    f,
+                )
+                self._warned = True
+            self.cache[key] = self._capture(intr, gimbal, scene)
+        elif f:
+            self.cache[key] = (load_goal(Path(f), intr), load_goal_heading(Path(f)))
+        else:
+            self.cache[key] = self._capture(intr, gimbal, None)
         return self.cache[key]
 
-    def heading(self, intr: Intrinsics, gimbal: float, real: bool) -> float | None:
+    def _check_sim(self, meta: Mapping) -> None:
+        """A randomised run's scene is rebuilt from this job's ``sim``: it must be the run's."""
+        recorded = (meta.get("config") or {}).get("sim")
+        mine = identify_files(without_unkeyed({"sim": self.c["sim"]}))["sim"]
+        if recorded is not None and config_key(recorded) != config_key(mine):
+            raise ConfigError(
+                f"run {meta.get('name')} was generated with sim={recorded.get('name')!r} in "
+                f"another configuration than this job's sim={self.c['sim'].get('name')!r}; its "
+                "randomised scene (and so its goal) is rebuilt from the sim config, so label it "
+                f"with the sim it was generated with (sim={recorded.get('name')} and the same "
+                "sim.* overrides)."
+            )
+
+    def _capture(
+        self, intr: Intrinsics, gimbal: float, scene: tuple | None
+    ) -> tuple[np.ndarray, float | None]:
+        from nser.flight.backends import TwinBackend
+        from nser.sim.twin import Twin, run_scene
+
+        cam = dict(self.c["camera"], width=intr.width, height=intr.height)
+        twin = None
+        if scene is not None:
+            carpet, distractors, quality = scene
+            twin = Twin(run_scene(self.c["sim"], carpet, distractors), cam, quality=quality)
+        be = TwinBackend(self.c["sim"], cam, self.c["drone"], twin=twin)
+        try:
+            v = capture_goal_view(be, build_perception(self.pcfg, be.intr), gimbal)
+        finally:
+            be.close()
+        return v.points, goal_heading(v.points, intr, v.yaw, gimbal)
+
+    def heading(
+        self, intr: Intrinsics, gimbal: float, real: bool, meta: Mapping | None = None
+    ) -> float | None:
         """The car's heading in the yaw frame of a run, by the flights' rule
         (:func:`~nser.flight.session.flight_heading`): ``goal.heading_deg`` where given, turned
         by 180° when the goal names the car's tail its front; else the goal's own, on twin runs
         only (a real run's yaw is the compass's)."""
-        front = self.view(intr, gimbal)[1]
+        front = self.view(intr, gimbal, meta)[1]
         return flight_heading(front, configured_heading(self.c.get("goal") or {}), self.c, real)
 
 
@@ -155,11 +222,11 @@ def label_run(run: Path, c: dict, goals: _Goals, meta: dict | None = None) -> pd
     ctrl = TeacherController(
         perception,
         intr,
-        goals.get(intr, gimbal),
+        goals.get(intr, gimbal, meta),
         c["controller"],
         float(meta.get("altitude", c["drone"]["altitude"])),
         gimbal,
-        goals.heading(intr, gimbal, real)
+        goals.heading(intr, gimbal, real, meta)
         if c["controller"].get("keypoint_order") == "heading"
         else None,
     )

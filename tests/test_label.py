@@ -305,3 +305,44 @@ def test_finetune_without_real_data_explains_how_to_get_it(tmp_path):
 def test_student_controller_needs_a_checkpoint(tmp_path):
     res = run_job("fly", "controller=student", f"hydra.run.dir={tmp_path}")
     assert res.returncode == 2 and "ckpt=PATH" in res.stderr
+
+
+@pytest.mark.slow
+def test_randomised_scenes_are_flown_and_labelled_against_their_own_goal(tmp_path):
+    """sim=twin_random: every run is a new car and room, so each teacher flight flies to the
+    goal seen in its own scene, and the label job rebuilds that scene from the run's meta to
+    label against the same goal (the recorded commands come back); labelled with another sim
+    config, the scenes cannot be rebuilt: a clear error, exit 2."""
+    ds = tmp_path / "ds"
+    res = run_job(
+        "generate",
+        *TINY,
+        "sim=twin_random",
+        "controller=teacher",
+        "generate.teacher.runs_per_pose=2",
+        "generate.teacher.val_runs_per_pose=0",
+        "generate.teacher.poses=[left]",
+        "generate.teacher.gimbals=[45]",
+        "generate.teacher.qualities=[low]",
+        "generate.workers=1",
+        f"hydra.run.dir={ds}",
+    )
+    assert res.returncode == 0, res.stderr[-3000:]
+    metas = [json.loads(p.read_text()) for p in sorted(ds.glob("runs/*/meta.json"))]
+    assert len(metas) == 2
+    assert metas[0]["scene"]["target"] != metas[1]["scene"]["target"]
+    assert metas[0]["goal_points"] != metas[1]["goal_points"]
+    out = tmp_path / "labels"
+    res = run_job(
+        "label", f"label.source={ds}", "sim=twin_random", *LABEL_ARGS, f"hydra.run.dir={out}"
+    )
+    assert res.returncode == 0, res.stderr[-3000:]
+    labels = pd.read_csv(out / "labels.csv")
+    assert set(labels["run"]) == {m["name"] for m in metas}
+    for run, lab in labels.groupby("run"):
+        rec = pd.read_csv(ds / "runs" / run / "frames.csv").set_index("frame").loc[lab["frame"]]
+        cols = ["cmd_roll", "cmd_pitch", "cmd_yaw"]
+        assert (lab[cols].to_numpy() == rec[cols].to_numpy()).all()
+    res = run_job("label", f"label.source={ds}", *LABEL_ARGS, f"hydra.run.dir={tmp_path / 'x'}")
+    assert res.returncode == 2
+    assert "sim=twin_random" in res.stderr and "generated with" in res.stderr

@@ -419,6 +419,20 @@ class Twin:
         self.close()
 
 
+def run_scene(
+    sim: Mapping[str, Any], carpet: tuple[str, int] | None, distractors: int
+) -> dict[str, Any]:
+    """The ``sim`` config of one generated run's scene: its carpet (style, seed), which with
+    ``sim.randomize`` also seeds the run's scene draw, and its distractor count. Both are what
+    :mod:`nser.generate` records in a run's meta (``carpet``, ``spec.distractors``), so a run's
+    scene can be rebuilt from its meta (the goal a label job captures in it)."""
+    s = dict(sim)
+    s["distractors"] = int(distractors)
+    if carpet is not None:
+        s["carpet"] = {"style": str(carpet[0]), "seed": int(carpet[1])}
+    return s
+
+
 def _frame_seed(seed: int, *view: float) -> int:
     """A seed of the twin's seed and a view (pose to 0.1 mm / 1e-5 rad)."""
     q = [int(round(v * 1e4)) & 0xFFFFFFFF for v in view]
