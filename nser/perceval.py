@@ -80,6 +80,7 @@ class _PerFrameSize:
             (p.get("window") or {}).get("enabled", False)
         )
         self._built: dict[tuple[int, int] | None, SegmenterPredictor] = {}
+        self.uses_view = (p.get("footprint") or {}).get("area_m2") is not None
 
     def _build(self, hw: tuple[int, int]) -> SegmenterPredictor:
         from types import SimpleNamespace
@@ -88,14 +89,17 @@ class _PerFrameSize:
 
         seg = build_segmenter(self.yolo, self.p, SimpleNamespace(height=hw[0], width=hw[1]))
         splitter = build_splitter(self.splitter, self.p, hw) if self.splitter else None
-        return SegmenterPredictor(seg, splitter, float(self.p.get("min_car_pixels", 60)))
+        sized = (self.p.get("footprint") or {}).get("area_m2") is not None
+        return SegmenterPredictor(
+            seg, splitter, float(self.p.get("min_car_pixels", 60)), uses_view=sized
+        )
 
-    def __call__(self, rgb: np.ndarray) -> Any:
+    def __call__(self, rgb: np.ndarray, view: Any = None) -> Any:
         hw = (int(rgb.shape[0]), int(rgb.shape[1]))
         key = hw if self.by_size else None
         if key not in self._built:
             self._built[key] = self._build(hw)
-        return self._built[key](rgb)
+        return self._built[key](rgb, view=view)
 
 
 def subsample(items: list, max_frames: int | None) -> list:

@@ -17,4 +17,9 @@ window:                     # YOLO on a tracking window round the last detection
                             #   the full frame's scale: imgsz_window × max(H, W) / imgsz
   margin: 0.25              # room round the last box, a fraction of its long side, each side
   edge_px: 2                # a mask this close to an inner window side → full-frame search
+footprint:                  # the car's size prior of a full-frame search with no last box (first frame,
+                            #   after a loss, perceval's single frames): confidence weighed against each
+                            #   instance's area on the ground, cast with the gimbal and the drone's height
+  area_m2: null             # the car's seen area on the ground (m², the goal capture logs it); null: off
+  sigma: 0.693              # log-ratio spread: ln 2 (nser.geometry.footprint.FOOTPRINT_SIGMA)
 min_car_pixels: 60

@@ -28,6 +28,7 @@ import pandas as pd
 from nser.core.errors import ConfigError
 from nser.data.ingest import IMAGE_SUFFIXES, image_files
 from nser.geometry.camera import Intrinsics
+from nser.geometry.footprint import GroundView
 from nser.geometry.split import split_by_front_point
 
 FORMATS = ("auto", "run", "yolo", "coco", "boxes")
@@ -42,6 +43,14 @@ class View:
     intr: Intrinsics  # at the run's resolution (meta.json)
     yaw: float  # the drone's yaw, rad
     pitch_down: float  # the gimbal's tilt below the horizon, rad
+    height: float | None = None  # the camera's height above the ground, m (where recorded)
+
+    def ground(self) -> GroundView | None:
+        """What casts this frame's pixels onto the ground (the car's size prior), where the run
+        recorded the camera's height."""
+        if self.height is None or not self.height > 0:
+            return None
+        return GroundView(self.intr, self.pitch_down, self.height)
 
 
 @dataclass
@@ -442,7 +451,7 @@ def run_views(run: Path, meta: dict) -> dict[str, View]:
     """Each frame's :class:`View` (by image stem) from a run's intrinsics (meta.json) and its
     frame table's yaw and gimbal (the column, else meta's ``gimbal_deg``); empty where the run
     recorded no yaw (an imported video, a folder of images)."""
-    from nser.data.runs import TABLE_FILES, YAW_COLUMNS, frame_name, read_table
+    from nser.data.runs import HEIGHT_COLUMNS, TABLE_FILES, YAW_COLUMNS, frame_name, read_table
 
     if "intrinsics" not in meta or not any((run / f).is_file() for f in TABLE_FILES):
         return {}
@@ -456,12 +465,15 @@ def run_views(run: Path, meta: dict) -> dict[str, View]:
         if "gimbal_deg" in table.columns
         else np.full(len(table), float(meta.get("gimbal_deg", np.nan)))
     )
+    z_col = next((k for k in HEIGHT_COLUMNS if k in table.columns), None)
+    heights = table[z_col].to_numpy(float) if z_col else np.full(len(table), np.nan)
     views = {}
-    for i, yaw, g in zip(
-        table["frame"].astype(int), table[yaw_col].to_numpy(float), gimbal, strict=True
+    for i, yaw, g, z in zip(
+        table["frame"].astype(int), table[yaw_col].to_numpy(float), gimbal, heights, strict=True
     ):
         if np.isfinite(yaw) and np.isfinite(g):
-            views[frame_name(int(i))] = View(intr, float(yaw), float(np.radians(g)))
+            h = float(z) if np.isfinite(z) else None
+            views[frame_name(int(i))] = View(intr, float(yaw), float(np.radians(g)), h)
     return views
 
 

@@ -88,6 +88,8 @@ class StaleRunError(DataError):
 
 # the drone's yaw (rad) in a run's frame table: the twin generator's, the real recorder's
 YAW_COLUMNS = ("drone_yaw", "yaw")
+# its camera's height above the ground (m): the twin's camera, else the drone's (the recorder's z)
+HEIGHT_COLUMNS = ("cam_z", "drone_z", "z")
 
 
 # a run's frame table, in the order read_table looks for it

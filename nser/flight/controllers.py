@@ -64,6 +64,8 @@ class TeacherController:
     ) -> None:
         self.perception = perception
         self.needs_rgb = perception.needs_rgb
+        if hasattr(perception, "set_gimbal"):  # the camera's tilt, for the car's size prior
+            perception.set_gimbal(gimbal_deg)
         # keypoints and goals are measured in the camera's frames; a calibrated lens
         # (intr.lens) maps them to its ideal pinhole first, where the IBVS law holds
         self.intr = intr

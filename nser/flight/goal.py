@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -11,6 +12,9 @@ import numpy as np
 from nser.core.errors import DataError, NserError
 from nser.core.io import read_json, write_json
 from nser.geometry.camera import Intrinsics
+from nser.geometry.footprint import ground_area
+
+log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
@@ -25,6 +29,8 @@ class GoalView:
 def capture_goal_view(backend, perception, gimbal_deg: float) -> GoalView:
     """Put the twin drone at the goal pose and run the same perception on what it sees."""
     backend.start("goal", seed=0, gimbal_deg=gimbal_deg)
+    if hasattr(perception, "set_gimbal"):
+        perception.set_gimbal(gimbal_deg)
     perception.reset()
     obs = backend.observe(rgb=perception.needs_rgb)
     res = perception(obs)
@@ -33,6 +39,10 @@ def capture_goal_view(backend, perception, gimbal_deg: float) -> GoalView:
         raise NserError(
             "the car is not visible from the goal pose, so no goal features could be captured; check sim.goal and the perception checkpoints."
         )
+    z = (obs.pose or {}).get("z")
+    if res.part is not None and z is not None:  # the reference of perception.footprint
+        area = ground_area(res.part > 0, backend.intr, math.radians(gimbal_deg), float(z))
+        log.info("goal view: the car covers %.4f m² of ground (perception.footprint.area_m2)", area)
     yaw = float((obs.pose or {}).get("yaw", math.nan))
     return GoalView(np.asarray(res.keypoints, float), yaw)
 

@@ -30,6 +30,7 @@ import numpy as np
 from nser.core.errors import ConfigError, check_choice
 from nser.data.ground_truth import Truth, View, mask_box
 from nser.geometry.camera import pixel_scale
+from nser.geometry.footprint import GroundView
 from nser.geometry.heading import KEYPOINT_ORDERS, front_heading, heading_shift
 from nser.geometry.iou import bbox_iou
 from nser.geometry.obb import (
@@ -65,12 +66,19 @@ class SegmenterPredictor:
     ``min_car_pixels`` (at 640 px width); the mask itself is scored whatever its size."""
 
     def __init__(
-        self, segmenter: Callable, splitter: Any | None = None, min_car_pixels: float = 60
+        self,
+        segmenter: Callable,
+        splitter: Any | None = None,
+        min_car_pixels: float = 60,
+        uses_view: bool = False,
     ) -> None:
+        """``uses_view``: the segmenter weighs the car's size on the ground, so it is given
+        each frame's camera (:meth:`~nser.data.ground_truth.View.ground`) where known."""
         self.segmenter, self.splitter, self.min_car_pixels = segmenter, splitter, min_car_pixels
+        self.uses_view = uses_view
 
-    def __call__(self, rgb: np.ndarray) -> Prediction | None:
-        seg = self.segmenter(rgb)
+    def __call__(self, rgb: np.ndarray, view: GroundView | None = None) -> Prediction | None:
+        seg = self.segmenter(rgb, view=view) if view is not None else self.segmenter(rgb)
         if seg is None or not np.asarray(seg.mask).any():
             return None
         mask = np.asarray(seg.mask) > 0
@@ -331,7 +339,12 @@ def evaluate(
     for i, t in enumerate(truths):
         rgb = read_rgb(t.image)
         min_px = max(1, int(round(scaled(min_gt_pixels, rgb.shape[1], 2))))
-        res = evaluate_frame(t, rgb, predictor(rgb), min_px, keypoint_order)
+        view = t.view.ground() if t.view is not None else None
+        if view is not None and getattr(predictor, "uses_view", False):
+            pred = predictor(rgb, view=view)
+        else:
+            pred = predictor(rgb)
+        res = evaluate_frame(t, rgb, pred, min_px, keypoint_order)
         rows.append(res.row)
         if worst > 0 and not res.row["ignored"]:
             kept.append((badness(res.row), i, res))

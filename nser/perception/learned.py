@@ -4,6 +4,7 @@ and the oriented box of the mask gives the ordered keypoints."""
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -12,10 +13,11 @@ import numpy as np
 
 from nser.core.errors import DataError, check_choice
 from nser.geometry.camera import Intrinsics, pixel_scale
+from nser.geometry.footprint import GroundView
 from nser.geometry.obb import keypoints_from_parts
 from nser.perception.base import Observation, PerceptionResult
 from nser.perception.oracle import MIN_CAR_PIXELS
-from nser.perception.yolo import refine_kwargs
+from nser.perception.yolo import footprint_kwargs, refine_kwargs
 
 MASK_SOURCES = ("yolo", "truth")
 
@@ -41,11 +43,30 @@ class LearnedPerception:
     needs_rgb = True
 
     def __init__(
-        self, segmenter, splitter, width: int, min_car_pixels: float = MIN_CAR_PIXELS
+        self,
+        segmenter,
+        splitter,
+        width: int,
+        min_car_pixels: float = MIN_CAR_PIXELS,
+        intr: Intrinsics | None = None,
     ) -> None:
+        """``intr``: the frames' camera, given where the segmenter weighs the car's size on the
+        ground (``perception.footprint``): each frame's view is then this camera, the gimbal
+        of :meth:`set_gimbal` and the drone's height (``obs.pose["z"]``)."""
         self.segmenter, self.splitter = segmenter, splitter
         self.min_pixels = max(4, int(round(min_car_pixels * pixel_scale(width) ** 2)))
         self._prev: np.ndarray | None = None
+        self.intr, self.pitch_down = intr, None
+
+    def set_gimbal(self, gimbal_deg: float) -> None:
+        """The gimbal's tilt below the horizon for the frames that follow."""
+        self.pitch_down = math.radians(float(gimbal_deg))
+
+    def _view(self, obs: Observation) -> GroundView | None:
+        z = (obs.pose or {}).get("z")
+        if self.intr is None or self.pitch_down is None or z is None or not float(z) > 0:
+            return None
+        return GroundView(self.intr, self.pitch_down, float(z))
 
     @classmethod
     def from_config(cls, cfg: Mapping[str, Any], intr: Intrinsics) -> LearnedPerception:
@@ -57,7 +78,14 @@ class LearnedPerception:
         split = _checkpoint(cfg.get("splitter_checkpoint"), "splitter_checkpoint", "splitter_sim")
         seg = None if yolo is None else build_segmenter(yolo, cfg, intr)
         sp = build_splitter(split, cfg, (int(intr.height), int(intr.width)))
-        return cls(seg, sp, intr.width, float(cfg.get("min_car_pixels", MIN_CAR_PIXELS)))
+        sized = seg is not None and (cfg.get("footprint") or {}).get("area_m2") is not None
+        return cls(
+            seg,
+            sp,
+            intr.width,
+            float(cfg.get("min_car_pixels", MIN_CAR_PIXELS)),
+            intr if sized else None,
+        )
 
     def reset(self) -> None:
         self._prev = None
@@ -66,7 +94,8 @@ class LearnedPerception:
 
     def _mask(self, obs: Observation) -> tuple[np.ndarray | None, float]:
         if self.segmenter is not None:
-            seg = self.segmenter(obs.rgb)
+            view = self._view(obs)
+            seg = self.segmenter(obs.rgb, view=view) if view else self.segmenter(obs.rgb)
             return (None, 0.0) if seg is None else (seg.mask, seg.confidence)
         if obs.part is None:
             raise DataError(
@@ -117,6 +146,7 @@ def build_segmenter(weights: str | None, cfg: Mapping[str, Any], intr: Intrinsic
         "runtime": str(cfg.get("runtime", "torch")),
         "precision": str(cfg.get("precision", "fp32")),
         **refine_kwargs(cfg.get("mask_refine")),
+        **footprint_kwargs(cfg.get("footprint")),
     }
     search = YoloSegmenter(weights, imgsz=imgsz, input_hw=letterbox_hw(frame_hw, imgsz), **kw)
     win = cfg.get("window") or {}

@@ -148,7 +148,8 @@ class WindowedSegmenter:
         self.box = (x0 + win.x0, y0 + win.y0, x1 + win.x0, y1 + win.y0)
         return paste(seg, win, hw)
 
-    def __call__(self, rgb: np.ndarray):
+    def __call__(self, rgb: np.ndarray, view=None):
+        """The car in ``rgb`` (``view``: the frame's camera, for the search's size prior)."""
         seg = self._in_window(rgb)
         if seg is not None:
             self.hits += 1
@@ -157,6 +158,6 @@ class WindowedSegmenter:
         self.window = None
         self.searches += 1
         self.served = "search" if self.box is None else "search_near"
-        seg = self.search(rgb, near=self.box)
+        seg = self.search(rgb, near=self.box, **({"view": view} if view is not None else {}))
         self.box = mask_box(seg.mask) if seg is not None else None
         return seg

@@ -3,7 +3,10 @@ teacher uses (confidence gate 0.75, best instance, full-resolution mask,
 its boundary refined on the frame's edges by a guided filter: :mod:`nser.perception.refine`).
 The best instance is the most confident one, or, when the caller knows where the car last was
 (the tracking window's full-frame search), the one nearest that box: a car-like patch of the
-floor that outscores the car elsewhere in the frame does not take the flight.
+floor that outscores the car elsewhere in the frame does not take the flight. With no last box
+(a first frame, after a loss, a single frame) and the car's size given (``perception.footprint``)
+the confidence is weighed against each instance's size on the ground
+(:mod:`nser.geometry.footprint`).
 
 Models are built from ``yolo11n-seg.yaml`` (no pretrained weights exist offline) or from a
 ``.pt`` file the user gives; a ``.pt`` name that is not on disk is refused before ultralytics can
@@ -26,6 +29,7 @@ import numpy as np
 from nser._offline import disable_ultralytics_sync, ensure_offline
 from nser.core.errors import ConfigError, DataError
 from nser.data.runs import mask_polygon
+from nser.geometry.footprint import FOOTPRINT_SIGMA, GroundView, ground_area, size_penalty
 from nser.perception.refine import REFINE_EPS, REFINE_RADIUS, refine_mask
 
 if TYPE_CHECKING:  # torch is imported lazily: the wrapper loads ultralytics only when used
@@ -116,12 +120,21 @@ def exported_yolo(weights: str | None, runtime: str, input_hw: tuple[int, int]) 
 
 
 def pick_instance(
-    boxes: np.ndarray, confidences: np.ndarray, near: tuple[float, ...] | None = None
+    boxes: np.ndarray,
+    confidences: np.ndarray,
+    near: tuple[float, ...] | None = None,
+    size_penalty: np.ndarray | None = None,
 ) -> int:
-    """Index of the instance to follow among ``boxes`` (N, 4) xyxy above the gate: the most
-    confident, or with ``near`` (the last box, xyxy) the one whose centre lies nearest its
-    centre (confidence breaks a tie)."""
+    """Index of the instance to follow among ``boxes`` (N, 4) xyxy above the gate: with
+    ``near`` (the last box, xyxy) the one whose centre lies nearest its centre (confidence
+    breaks a tie); else the most confident, or with ``size_penalty`` (N,) (the car's size
+    prior, :func:`nser.geometry.footprint.size_penalty`) the best log-confidence less the
+    penalty. Where no instance has a finite penalty the prior is not used."""
     conf = np.asarray(confidences, float).reshape(-1)
+    if near is None and size_penalty is not None and len(conf) > 1:
+        pen = np.asarray(size_penalty, float).reshape(-1)
+        if np.isfinite(pen).any():
+            return int(np.argmax(np.log(np.maximum(conf, 1e-9)) - pen))
     if near is None or len(conf) < 2:
         return int(np.argmax(conf))
     b = np.asarray(boxes, float).reshape(-1, 4)
@@ -199,10 +212,25 @@ class YoloSegmenter:
         runtime: str = "torch",
         precision: str = "fp32",
         input_hw: tuple[int, int] | None = None,
+        footprint_m2: float | None = None,
+        footprint_sigma: float = FOOTPRINT_SIGMA,
     ) -> None:
         """``runtime``: ``torch``, or ``onnx`` / ``openvino`` (exported once, fixed input
         ``input_hw``, which those need: :func:`letterbox_hw` of the frames); ``precision``:
-        ``fp32`` or ``bf16`` (torch autocast; OpenVINO's precision hint)."""
+        ``fp32`` or ``bf16`` (torch autocast; OpenVINO's precision hint); ``footprint_m2``: the
+        car's seen area on the ground, the size prior of a search given the frame's
+        :class:`~nser.geometry.footprint.GroundView` (None: no prior)."""
+        if footprint_m2 is not None and not (
+            float(footprint_m2) > 0 and math.isfinite(float(footprint_m2))
+        ):
+            raise ConfigError(
+                f"perception.footprint.area_m2={footprint_m2!r} must be a positive area in m² "
+                "(the goal capture logs the car's), or null for no size prior."
+            )
+        if not float(footprint_sigma) > 0:
+            raise ConfigError(f"perception.footprint.sigma={footprint_sigma!r} must be > 0.")
+        self.footprint = None if footprint_m2 is None else float(footprint_m2)
+        self.footprint_sigma = float(footprint_sigma)
         if not (isinstance(refine_radius, int) and refine_radius >= 0):
             raise ConfigError(
                 f"mask_refine.radius={refine_radius!r} must be an integer >= 0 (0: no refinement)."
@@ -283,16 +311,27 @@ class YoloSegmenter:
         _OPENVINO_MODELS.append(self.model)
 
     def __call__(
-        self, rgb: np.ndarray, near: tuple[int, int, int, int] | None = None
+        self,
+        rgb: np.ndarray,
+        near: tuple[int, int, int, int] | None = None,
+        view: GroundView | None = None,
     ) -> Segmentation | None:
         """The car in ``rgb``: the instance :func:`pick_instance` picks (``near``: where the
-        car last was, xyxy frame pixels), or None when none passes the gate."""
+        car last was, xyxy frame pixels; ``view``: the frame's camera, for the size prior),
+        or None when none passes the gate."""
         bgr = cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR)  # ultralytics treats arrays as BGR
         r = self._predict(bgr)
         if r.masks is None or r.boxes is None or len(r.boxes) == 0:
             return None
+        penalty = None
+        if self.footprint is not None and view is not None and near is None and len(r.boxes) > 1:
+            areas = [
+                ground_area(m.float().cpu().numpy() > 0.5, view.intr, view.pitch_down, view.height)
+                for m in r.masks.data
+            ]
+            penalty = size_penalty(np.asarray(areas), self.footprint, self.footprint_sigma)
         i = pick_instance(
-            r.boxes.xyxy.float().cpu().numpy(), r.boxes.conf.float().cpu().numpy(), near
+            r.boxes.xyxy.float().cpu().numpy(), r.boxes.conf.float().cpu().numpy(), near, penalty
         )
         m = r.masks.data[i].float().cpu().numpy() > 0.5  # .float(): bf16 has no numpy type
         logits = getattr(r, "mask_logits", None)
@@ -327,6 +366,16 @@ def refine_kwargs(refine: Mapping[str, Any] | None) -> dict[str, Any]:
     return {
         "refine_radius": int(refine.get("radius", REFINE_RADIUS)),
         "refine_eps": float(refine.get("eps", REFINE_EPS)),
+    }
+
+
+def footprint_kwargs(fp: Mapping[str, Any] | None) -> dict[str, Any]:
+    """YoloSegmenter keyword arguments from a ``perception.footprint`` block (None: no prior)."""
+    fp = fp or {}
+    area = fp.get("area_m2")
+    return {
+        "footprint_m2": None if area is None else float(area),
+        "footprint_sigma": float(fp.get("sigma", FOOTPRINT_SIGMA)),
     }
 
 
