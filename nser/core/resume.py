@@ -103,7 +103,9 @@ def config_diff(old: Any, new: Any, prefix: str = "") -> list[str]:
 
 
 def describe_changes(old: Any, new: Any, limit: int = 6) -> str:
-    changes = config_diff(old, new)
+    """The first ``limit`` differences, values changed before keys added or removed (a new
+    option of the project's own shows as added to every older record)."""
+    changes = sorted(config_diff(old, new), key=lambda c: "(absent)" in c)
     more = f"; and {len(changes) - limit} more" if len(changes) > limit else ""
     return "; ".join(changes[:limit]) + more if changes else "the recorded key differs"
 
