@@ -239,8 +239,8 @@ def _teacher_flight(spec: dict, twin: Twin, cfg: dict, writer: RunWriter) -> dic
     """A closed-loop teacher flight from a start pose; every processed frame and command recorded
     (with ``spec["dagger"]``: flown by the teacher–student mixture, :mod:`nser.flight.dagger`)."""
     from nser.flight.backends import TwinBackend
-    from nser.flight.controllers import TeacherController, build_perception
-    from nser.flight.goal import capture_goal
+    from nser.flight.controllers import TeacherController, build_perception, goal_heading
+    from nser.flight.goal import capture_goal_view
     from nser.flight.loop import FlightOptions, fly
 
     backend = TwinBackend(cfg["sim"], cfg["camera"], cfg["drone"], twin=twin)
@@ -253,8 +253,10 @@ def _teacher_flight(spec: dict, twin: Twin, cfg: dict, writer: RunWriter) -> dic
         spec["quality"],
     )
     if key not in _GOALS:
-        _GOALS[key] = capture_goal(backend, perception, spec["gimbal_deg"])
-    goal = _GOALS[key]
+        view = capture_goal_view(backend, perception, spec["gimbal_deg"])
+        front = goal_heading(view.points, twin.intr, view.yaw, spec["gimbal_deg"])
+        _GOALS[key] = (view.points, front)  # the heading: that of nser.label's goal capture
+    goal, heading = _GOALS[key]
     ctrl = TeacherController(
         perception,
         twin.intr,
@@ -281,7 +283,7 @@ def _teacher_flight(spec: dict, twin: Twin, cfg: dict, writer: RunWriter) -> dic
     noise = CommandDisturbance(dist, spec["seed"] + 1) if dist.active else None
     pilot, disturbance = ctrl, noise
     if spec.get("dagger"):
-        pilot = _dagger_pilot(ctrl, spec["dagger"], twin, spec["seed"] + 2)
+        pilot = _dagger_pilot(ctrl, spec["dagger"], twin, spec["seed"] + 2, heading)
         disturbance = pilot.sent if noise is None else lambda p: noise(pilot.sent(p))
     res = fly(
         backend,
@@ -311,16 +313,21 @@ def _teacher_flight(spec: dict, twin: Twin, cfg: dict, writer: RunWriter) -> dic
 _STUDENTS: dict[str, Any] = {}
 
 
-def _dagger_pilot(teacher: Any, d: dict, twin: Twin, seed: int) -> DaggerPilot:
+def _dagger_pilot(
+    teacher: Any, d: dict, twin: Twin, seed: int, heading: float | None = None
+) -> DaggerPilot:
     """The teacher–student mixture of a DAgger run; the student in fp32 torch (exact and
-    deterministic), loaded once per worker."""
+    deterministic), loaded once per worker; ``heading``: the car's, for a student told it."""
     from nser.flight.student_controller import StudentController
 
     key = d["student_key"]
     if key not in _STUDENTS:
         _STUDENTS[key] = StudentController.from_config(
-            {"checkpoint": d["student"], "runtime": "torch", "precision": "fp32"}, twin.intr
+            {"checkpoint": d["student"], "runtime": "torch", "precision": "fp32"},
+            twin.intr,
+            heading,
         )
+    _STUDENTS[key].set_heading(heading)
     cfg = DaggerConfig(d["student"], float(d["beta"]), int(d["hold_steps"]))
     return DaggerPilot(teacher, _STUDENTS[key], cfg, seed)
 

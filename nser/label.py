@@ -34,6 +34,8 @@ from nser.core.resume import (
     without_unkeyed,
 )
 from nser.data.runs import YAW_COLUMNS, check_run, read_table
+from nser.data.student_data import CMD_COLUMNS as AXES
+from nser.data.student_data import HEADING_COLUMNS
 from nser.flight.controllers import TeacherController, build_perception, goal_heading
 from nser.flight.goal import capture_goal_view, load_goal, load_goal_heading
 from nser.flight.session import configured_heading, flight_heading
@@ -41,8 +43,6 @@ from nser.geometry.camera import Intrinsics
 from nser.perception.base import Observation
 
 log = logging.getLogger(__name__)
-
-AXES = ("cmd_roll", "cmd_pitch", "cmd_yaw")
 
 
 def find_runs(sources: list[str]) -> list[Path]:
@@ -219,6 +219,7 @@ def label_run(run: Path, c: dict, goals: _Goals, meta: dict | None = None) -> pd
             f"{run} has no parts/ (ground truth), so perception=oracle cannot label it; use perception=learned."
         )
     real = str(meta.get("kind", "")).startswith("real")
+    heading = goals.heading(intr, gimbal, real, meta)
     ctrl = TeacherController(
         perception,
         intr,
@@ -226,9 +227,7 @@ def label_run(run: Path, c: dict, goals: _Goals, meta: dict | None = None) -> pd
         c["controller"],
         float(meta.get("altitude", c["drone"]["altitude"])),
         gimbal,
-        goals.heading(intr, gimbal, real, meta)
-        if c["controller"].get("keypoint_order") == "heading"
-        else None,
+        heading if c["controller"].get("keypoint_order") == "heading" else None,
     )
     ctrl.reset()
     table = read_table(run)
@@ -258,9 +257,14 @@ def label_run(run: Path, c: dict, goals: _Goals, meta: dict | None = None) -> pd
                 "cmd_pitch": int(d.pcmd[1]),
                 "cmd_yaw": int(d.pcmd[2]),
                 "error_px": round(float(d.error_norm), 3),
+                # what a heading-told student (model.heading_input) is given besides the frame
+                "yaw": float(yaw),
+                "car_heading": np.nan if heading is None else float(heading),
             }
         )
-    return pd.DataFrame(rows, columns=["image", "run", "frame", *AXES, "error_px"])
+    return pd.DataFrame(
+        rows, columns=["image", "run", "frame", *AXES, "error_px", *HEADING_COLUMNS]
+    )
 
 
 def run(cfg: DictConfig, out: Path) -> dict:

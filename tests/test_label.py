@@ -212,6 +212,65 @@ def test_student_pretrain_finetune_and_fly(labels, tmp_path):
     assert df["error_px"].notna().any()  # the oracle monitor measured the image error
 
 
+def test_a_student_told_the_heading_trains_on_the_labels_and_flies(teacher_runs, labels, tmp_path):
+    """The label tables carry each frame's yaw and the car's heading; a student told them
+    (model.heading_input=true) trains on them and flies with the goal capture's heading."""
+    import numpy as np
+
+    lab = pd.read_csv(labels)
+    assert np.isfinite(lab[["yaw", "car_heading"]].to_numpy()).all()
+    assert np.abs(lab["car_heading"]).max() < 0.1  # the twin's car points along +x
+    for run, part in lab.groupby("run"):
+        rec = pd.read_csv(teacher_runs / "runs" / run / "frames.csv").set_index("frame")
+        np.testing.assert_allclose(part["yaw"], rec.loc[part["frame"], "drone_yaw"], atol=1e-6)
+    pre = tmp_path / "told"
+    told = ["model.heading_input=true", f"data.labels=[{labels}]", *STUDENT]
+    res = run_job(
+        "train",
+        "experiment=student_pretrain_sim",
+        "trainer.max_epochs=1",
+        *told,
+        f"hydra.run.dir={pre}",
+    )
+    assert res.returncode == 0, res.stderr[-3000:]
+    ckpt = json.loads((pre / "summary.json").read_text())["best_checkpoint"]
+    fl = tmp_path / "fly"
+    res = run_job(
+        "fly",
+        "controller=student",
+        f"ckpt={ckpt}",
+        "fly.pose=left",
+        "camera.width=160",
+        "camera.height=90",
+        "flight.termination.timeout_s=2",
+        f"hydra.run.dir={fl}",
+    )
+    assert res.returncode == 0, res.stderr[-3000:]
+    df = pd.read_csv(fl / "flight.csv")
+    assert df[["cmd_roll", "cmd_pitch", "cmd_yaw"]].abs().max().max() <= 100
+    # an image-only table refuses a told student by name; fine-tuning keeps the input
+    plain = tmp_path / "plain.csv"
+    lab.drop(columns=["yaw", "car_heading"]).to_csv(plain, index=False)
+    res = run_job(
+        "train",
+        "experiment=student_pretrain_sim",
+        "model.heading_input=true",
+        f"data.labels=[{plain}]",
+        *STUDENT,
+        f"hydra.run.dir={tmp_path / 'bad'}",
+    )
+    assert res.returncode == 2 and "car_heading" in res.stderr
+    res = run_job(
+        "train",
+        "experiment=student_finetune_real",
+        f"data.labels=[{labels}]",
+        f"init_checkpoint={ckpt}",
+        *STUDENT,
+        f"hydra.run.dir={tmp_path / 'ft'}",
+    )
+    assert res.returncode == 2 and "model.heading_input=true" in res.stderr
+
+
 def test_dagger_round_flies_the_student_labels_and_retrains(labels, tmp_path):
     """nser.dagger: the student flies (the teacher by blocks), the teacher's commands are the
     labels, the next student trains on both tables; a second call is all cached."""

@@ -20,6 +20,8 @@ model:
   lr: 1.0e-3
   weight_decay: 0.0
   lr_schedule: cosine      # cosine (to 5 % over trainer.max_epochs) | constant (the paper's, preset=paper)
+  heading_input: false     # true: the student is also told the drone's yaw relative to the car's nose
+                           #   (not the paper's; docs/student.md "A student told the heading")
 callbacks:                 # added to the callbacks group's (conf/callbacks)
   early_stopping:
     _target_: lightning.pytorch.callbacks.EarlyStopping

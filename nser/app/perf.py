@@ -374,8 +374,15 @@ def _student(name: str, ctx: Mapping[str, Any], device: str, out: Path) -> Evalu
         info["runtime"] = f"torch eager ({device}, {precision}{layout})"
         info["precision"] = precision
 
+    kw = {}
+    if getattr(module, "heading_input", False):  # told the heading: time it with one given
+        from nser.data.student_data import heading_input
+
+        kw["heading"] = heading_input(0.0, 0.0)
+        info["heading_input"] = True
+
     def step(f: BenchFrame) -> np.ndarray:
-        return runner.predict_pcmd(f.rgb)
+        return runner.predict_pcmd(f.rgb, **kw)
 
     return Evaluator(name, step, params, gflops, info)
 

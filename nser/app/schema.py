@@ -286,6 +286,7 @@ RULES: dict[str, Rule] = {
     "model.lr": Real(gt=0, hi=10),
     "model.weight_decay": NON_NEGATIVE,
     "model.dropout": Real(0, 1, hi_open=True),
+    "model.heading_input": BOOL,
     "early_stopping.patience": Int(0),
     "yolo.epochs": POSITIVE_INT,
     "yolo.batch": POSITIVE_INT,

@@ -8,6 +8,9 @@ A *label table* is a CSV with one row per frame::
     cmd_pitch
     cmd_yaw
     valid      optional bool: rows with valid False are skipped (e.g. the teacher lost the car)
+    yaw        optional: the drone's yaw (rad) at the frame, and
+    car_heading  the heading of the car's nose (rad, the same yaw frame): the input of a student
+               told the heading (``model.heading_input``; :func:`heading_input`)
 
 Preprocessing has one home, :func:`preprocess` (BGR→RGB is done when reading, then a resize to
 224², ImageNet mean/std on RGB); the dataset and the flying student both use it. Labels are
@@ -43,6 +46,7 @@ CMD_COLUMNS = ("cmd_roll", "cmd_pitch", "cmd_yaw")
 # keypoints are symmetric about the image's vertical centre line, as the twin's are).
 MIRROR_SIGNS = np.array([-1.0, 1.0, -1.0])
 REQUIRED_COLUMNS = ("image", "run", *CMD_COLUMNS)
+HEADING_COLUMNS = ("yaw", "car_heading")
 _TRUE = {"true", "1", "yes", "y", "t"}
 _FALSE = {"false", "0", "no", "n", "f", ""}
 
@@ -77,6 +81,18 @@ def resize_rgb(rgb: np.ndarray, size: int = IMAGE_SIZE) -> np.ndarray:
     return cv2.resize(
         rgb, (size, size), interpolation=cv2.INTER_AREA if shrink else cv2.INTER_LINEAR
     )
+
+
+def heading_input(yaw: np.ndarray | float, car_heading: np.ndarray | float) -> np.ndarray:
+    """The heading a student is told: (cos, sin) of the drone's yaw relative to the car's nose,
+    float32 (..., 2). At the goal, behind the car, the angle is 0; in front of it, facing the
+    nose, ±π: the two views a car's unseen shape can make alike. A mirrored frame mirrors the
+    angle (sin changes sign: :data:`HEADING_MIRROR`)."""
+    a = np.asarray(yaw, np.float64) - np.asarray(car_heading, np.float64)
+    return np.stack([np.cos(a), np.sin(a)], axis=-1).astype(np.float32)
+
+
+HEADING_MIRROR = np.array([1.0, -1.0], np.float32)
 
 
 def to_tensor(rgb: np.ndarray) -> torch.Tensor:
@@ -121,11 +137,12 @@ def _parse_valid(col: pd.Series, path: Path) -> pd.Series:
     return text.isin(_TRUE)
 
 
-def read_label_table(path: str | os.PathLike) -> pd.DataFrame:
+def read_label_table(path: str | os.PathLike, heading: bool = False) -> pd.DataFrame:
     """One label table, checked: required columns, finite commands, existing image files.
 
     Returns columns ``image`` (absolute path), ``run`` (str), ``cmd_roll/pitch/yaw`` (float) and
-    ``table`` (the source file), with invalid rows dropped.
+    ``table`` (the source file), with invalid rows dropped; with ``heading`` also ``yaw`` and
+    ``car_heading`` (float, finite on every row).
     """
     path = Path(path)
     if not path.is_file():
@@ -155,6 +172,7 @@ def read_label_table(path: str | os.PathLike) -> pd.DataFrame:
             f"command (first: row {row}, {df.loc[row, list(CMD_COLUMNS)].to_dict()}). Mark them "
             "valid=False or relabel the run."
         )
+    extra = _heading_columns(df, path) if heading else {}
     root = path.resolve().parent
     images = [str(p if os.path.isabs(p) else root / p) for p in df["image"].astype(str)]
     missing = [p for p in images if not os.path.isfile(p)]
@@ -168,19 +186,45 @@ def read_label_table(path: str | os.PathLike) -> pd.DataFrame:
             "image": images,
             "run": df["run"].astype(str).to_numpy(),
             **{c: cmds[c].to_numpy(dtype=np.float64) for c in CMD_COLUMNS},
+            **extra,
             "table": str(path),
         }
     )
 
 
-def load_label_tables(paths: Sequence[str | os.PathLike] | str | os.PathLike) -> pd.DataFrame:
+def _heading_columns(df: pd.DataFrame, path: Path) -> dict[str, np.ndarray]:
+    """The ``yaw`` and ``car_heading`` columns of a table for a heading-told student, checked."""
+    missing = [c for c in HEADING_COLUMNS if c not in df.columns]
+    if missing:
+        raise DataError(
+            f"label table {path} has no column(s) {missing}: a student told the heading "
+            "(model.heading_input=true) needs the drone's yaw and the car's heading on every "
+            "frame. Label the runs again with `python -m nser.label` (it writes both where the "
+            "run records the yaw and the goal gives a heading; for real runs give "
+            "goal.heading_deg), or train with model.heading_input=false."
+        )
+    vals = df[list(HEADING_COLUMNS)].apply(pd.to_numeric, errors="coerce").to_numpy(np.float64)
+    bad = ~np.isfinite(vals).all(axis=1)
+    if bad.any():
+        row = int(np.flatnonzero(bad)[0])
+        raise DataError(
+            f"label table {path}: {int(bad.sum())} valid row(s) have no finite yaw or "
+            f"car_heading (first: row {row}, run {df.loc[row, 'run']!r}). A real run needs the "
+            "car's heading: label it with goal.heading_deg=<the compass heading of its nose>."
+        )
+    return {c: vals[:, i] for i, c in enumerate(HEADING_COLUMNS)}
+
+
+def load_label_tables(
+    paths: Sequence[str | os.PathLike] | str | os.PathLike, heading: bool = False
+) -> pd.DataFrame:
     """Several label tables concatenated (see :func:`read_label_table`); at least one frame."""
     if isinstance(paths, (str, os.PathLike)):
         paths = [paths]
     paths = list(paths)
     if not paths:
         raise ConfigError("data.label_tables is empty; give at least one label table (CSV).")
-    df = pd.concat([read_label_table(p) for p in paths], ignore_index=True)
+    df = pd.concat([read_label_table(p, heading) for p in paths], ignore_index=True)
     if len(df) == 0:
         raise DataError(f"the label tables {[str(p) for p in paths]} hold no valid frame.")
     return df
@@ -218,9 +262,11 @@ class StudentDataset(Dataset):
     Index ``i`` → frame ``i // (k+1)``, copy ``i % (k+1)``: copy 0 is the original frame, copies
     1..k are augmented (:func:`build_augmentation`), re-drawn at every fetch so each epoch sees
     new ones (the paper's ×5 with k=4). Items are ``(image (3,S,S) float32, label (3,) float32
-    in [−1, 1], cmd (3,) float32 teacher PCMD)``. With ``hflip=p`` every item is, with
+    in [−1, 1], cmd (3,) float32 teacher PCMD)``, and with ``heading`` a fourth, the
+    :func:`heading_input` (2,) float32. With ``hflip=p`` every item is, with
     probability p (re-drawn at every fetch), mirrored left-right with its command mirrored
-    (:data:`MIRROR_SIGNS`); a mirrored item's ``cmd`` is the mirrored command.
+    (:data:`MIRROR_SIGNS`); a mirrored item's ``cmd`` is the mirrored command, its heading the
+    mirrored heading.
     """
 
     def __init__(
@@ -231,6 +277,7 @@ class StudentDataset(Dataset):
         image_size: int = IMAGE_SIZE,
         seed: int | None = None,
         hflip: float = 0.0,
+        heading: bool = False,
     ) -> None:
         if not (isinstance(copies, (int, np.integer)) and copies >= 0):
             raise ConfigError(f"data.copies={copies!r} must be an integer >= 0.")
@@ -248,6 +295,11 @@ class StudentDataset(Dataset):
         self.hflip = float(hflip)
         self.rng = np.random.default_rng(seed)
         self.mirror_labels = normalize(self.cmds * MIRROR_SIGNS, bounds).astype(np.float32)
+        self.headings = (
+            heading_input(table["yaw"].to_numpy(), table["car_heading"].to_numpy())
+            if heading
+            else None
+        )
         seen = np.concatenate([self.cmds, self.cmds * MIRROR_SIGNS]) if self.hflip else self.cmds
         outside = int(((seen < bounds.lo) | (seen > bounds.hi)).any(axis=1).sum())
         if outside:
@@ -285,16 +337,19 @@ class StudentDataset(Dataset):
             rgb = self.augment(image=rgb)["image"]
         return rgb
 
-    def __getitem__(self, index: int) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    def __getitem__(self, index: int) -> tuple[torch.Tensor, ...]:
         frame = self.frame_and_copy(index)[0]
         rgb, label, cmd = self.image(index), self.labels[frame], self.cmds[frame]
+        head = None if self.headings is None else self.headings[frame]
         if self.hflip and self.rng.random() < self.hflip:
             rgb, label, cmd = rgb[:, ::-1], self.mirror_labels[frame], cmd * MIRROR_SIGNS
-        return (
+            head = None if head is None else head * HEADING_MIRROR
+        item = (
             to_tensor(np.ascontiguousarray(rgb)),
             torch.tensor(label, dtype=torch.float32),
             torch.tensor(cmd, dtype=torch.float32),
         )
+        return item if head is None else (*item, torch.from_numpy(np.array(head, np.float32)))
 
 
 def _check_hflip(hflip: float) -> None:
@@ -335,6 +390,7 @@ class StudentDataModule(L.LightningDataModule):
         val_label_tables: Sequence[str | os.PathLike] | None = None,
         pin_memory: bool = False,
         hflip: float = 0.0,
+        heading: bool = False,
     ) -> None:
         super().__init__()
         if isinstance(label_tables, (str, os.PathLike)):
@@ -362,9 +418,10 @@ class StudentDataModule(L.LightningDataModule):
     def _load(self) -> tuple[pd.DataFrame, pd.DataFrame]:
         if self._tables is None:
             hp = self.hparams
-            df = load_label_tables(hp.label_tables)
+            head = bool(hp.get("heading", False))
+            df = load_label_tables(hp.label_tables, head)
             if hp.val_label_tables:
-                self._tables = (df, load_label_tables(hp.val_label_tables))
+                self._tables = (df, load_label_tables(hp.val_label_tables, head))
             else:
                 self._tables = split_by_run(df, hp.val_fraction, hp.seed)
         return self._tables
@@ -396,10 +453,11 @@ class StudentDataModule(L.LightningDataModule):
             return
         hp = self.hparams
         train, val = self._load()
+        head = bool(hp.get("heading", False))
         self.train_set = StudentDataset(
-            train, self.bounds, hp.copies, hp.image_size, hp.seed, hflip=hp.hflip
+            train, self.bounds, hp.copies, hp.image_size, hp.seed, hflip=hp.hflip, heading=head
         )
-        self.val_set = StudentDataset(val, self.bounds, 0, hp.image_size)
+        self.val_set = StudentDataset(val, self.bounds, 0, hp.image_size, heading=head)
         log.info("student data: %s", self.describe())
 
     def describe(self) -> dict:

@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from nser.core.errors import DataError
+from nser.core.errors import ConfigError, DataError
 from nser.core.io import atomic_write_bytes
 from nser.data.normalization import CommandBounds, denormalize, to_pcmd
 from nser.deploy.runtime import CpuNet, onnx_metadata, quantize_int8, require_onnx
@@ -35,6 +35,11 @@ META_KEY = "nser"
 def export_student_onnx(module: Any, path: str | os.PathLike, opset: int = OPSET) -> Path:
     """Write a :class:`~nser.models.student.StudentModule` to ``path`` (atomic: a temporary
     file is renamed into place), with its bounds and input size in the metadata."""
+    if getattr(module, "heading_input", False):
+        raise ConfigError(
+            "a student told the car's heading (model.heading_input=true) has two inputs, and "
+            "the ONNX export takes the image alone: run it under torch (controller.runtime=torch)."
+        )
     require_onnx()
     import onnx
     import torch

@@ -118,7 +118,7 @@ def build_controller(
         return TeacherController(perception, intr, goal, cfg, altitude, gimbal_deg, heading)
     from nser.flight.student_controller import StudentController
 
-    return StudentController.from_config(cfg, intr)
+    return StudentController.from_config(cfg, intr, heading)
 
 
 def build_session(cfg: Mapping[str, Any]) -> Session:

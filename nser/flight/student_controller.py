@@ -4,6 +4,11 @@ It flies under the student termination rule (|each of the last 5 commands| ≤ 1
 the twin, the flight loop's oracle monitor still measures the image error for the metrics (the
 paper computed the student's metrics offline the same way).
 
+A student told the heading (``model.heading_input``) also gets the drone's yaw relative to the
+car's nose: the yaw of each observation's pose against the session's car heading (the twin's
+goal capture, a goal file's ``heading`` or ``goal.heading_deg``); a frame without a yaw is
+hovered.
+
 The PCMD is an integer percentage; how the student's continuous output becomes one is
 ``controller.quantize``: ``round`` (to the nearest integer) or ``error_feedback`` (first-order
 sigma-delta: the rounding error is carried to the next command, so a 0.4 % command is sent as a
@@ -35,7 +40,9 @@ class StudentController:
     termination = STUDENT_TERMINATION
     needs_rgb = True
 
-    def __init__(self, module: Any, quantize: str = DEFAULT_QUANTIZE) -> None:
+    def __init__(
+        self, module: Any, quantize: str = DEFAULT_QUANTIZE, heading: float | None = None
+    ) -> None:
         if quantize not in QUANTIZERS:
             raise ConfigError(
                 f"controller.quantize={quantize!r} is unknown; choose one of {list(QUANTIZERS)}."
@@ -43,10 +50,25 @@ class StudentController:
         # a StudentModule (torch) or an OnnxStudent (onnxruntime): both have predict_pcmd
         self.module = module.eval() if hasattr(module, "eval") else module
         self.quantize = quantize
+        self.told = bool(getattr(module, "heading_input", False))
+        self.set_heading(heading)
         self._carry = np.zeros(3)
 
+    def set_heading(self, heading: float | None) -> None:
+        """The car's heading (rad, the backend's yaw frame) a student told it flies by."""
+        if self.told and heading is None:
+            raise ConfigError(
+                "this student is told the car's heading (model.heading_input=true), and the "
+                "flight has none: the twin's goal capture gives it; on a real drone give "
+                "goal.heading_deg (the compass heading of the car's nose) or a goal file with "
+                "'heading'."
+            )
+        self.car_heading = float(heading) if self.told else None
+
     @classmethod
-    def from_config(cls, cfg: Mapping[str, Any], intr: Intrinsics) -> StudentController:
+    def from_config(
+        cls, cfg: Mapping[str, Any], intr: Intrinsics, heading: float | None = None
+    ) -> StudentController:
         ckpt = cfg.get("checkpoint")  # .ckpt (torch) or .onnx (from `python -m nser.export`)
         if not ckpt:
             raise DataError(
@@ -83,7 +105,7 @@ class StudentController:
             prec = prec or (None if is_onnx else "fp32")
             check_runtime(runtime, prec or "fp32", "controller.")
             path = ckpt if is_onnx else _exported(ckpt, prec)
-            return cls(OnnxStudent(path, runtime=runtime, precision=prec), quantize)
+            return cls(OnnxStudent(path, runtime=runtime, precision=prec), quantize, heading)
         if is_onnx:
             raise ConfigError(
                 f"{ckpt} is an ONNX file: run it with controller.runtime=onnx or openvino "
@@ -95,7 +117,7 @@ class StudentController:
             check_runtime(runtime, precision, "controller.")
         module = _load_module(ckpt, str(cfg.get("device", "cpu")))
         module.set_inference_precision(precision, conv)
-        return cls(module, quantize)
+        return cls(module, quantize, heading)
 
     def reset(self) -> None:
         self._carry = np.zeros(3)
@@ -103,10 +125,19 @@ class StudentController:
     def __call__(self, obs: Observation) -> Decision:
         if obs.rgb is None:
             raise DataError("controller=student needs RGB frames, and the backend gave none.")
+        kw: dict[str, Any] = {}
+        if self.told:
+            from nser.data.student_data import heading_input
+
+            yaw = (obs.pose or {}).get("yaw")
+            if yaw is None or not np.isfinite(yaw):
+                self._carry = np.zeros(3)  # no yaw, no heading: hover
+                return _hover(valid=False)
+            kw["heading"] = heading_input(float(yaw), self.car_heading)
         if self.quantize == "round":
-            raw = np.asarray(self.module.predict_pcmd(obs.rgb), dtype=np.float64)
+            raw = np.asarray(self.module.predict_pcmd(obs.rgb, **kw), dtype=np.float64)
         else:
-            raw = np.asarray(self.module.predict_pcmd(obs.rgb, rounded=False), np.float64)
+            raw = np.asarray(self.module.predict_pcmd(obs.rgb, rounded=False, **kw), np.float64)
         if raw.shape != (3,) or not np.all(np.isfinite(raw)):
             self._carry = np.zeros(3)  # garbage in: hover, and forget the carried error
             raw = pcmd = np.zeros(3, np.int64)
@@ -124,6 +155,19 @@ class StudentController:
             cond=None,
             valid=True,
         )
+
+
+def _hover(valid: bool) -> Decision:
+    z = np.zeros(3, np.int64)
+    return Decision(
+        pcmd=z,
+        v=z.astype(float),
+        keypoints=None,
+        error=None,
+        error_norm=None,
+        cond=None,
+        valid=valid,
+    )
 
 
 def _load_module(ckpt: Any, device: str = "cpu") -> Any:

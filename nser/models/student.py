@@ -20,7 +20,7 @@ import torch
 from torch import nn
 from torch.utils.flop_counter import FlopCounterMode
 
-from nser.core.errors import ConfigError, check_choice
+from nser.core.errors import ConfigError, DataError, check_choice
 from nser.data.normalization import AXES, PCMD_LIMIT, CommandBounds, resolve_bounds
 
 INPUT_SIZE = 224
@@ -76,8 +76,12 @@ class StudentNet(nn.Module):
         )
         self.head = _regression_head(512)
 
+    def trunk(self, x: torch.Tensor) -> torch.Tensor:
+        """The feature maps the head pools."""
+        return self.features(x)
+
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return self.head(self.features(x))
+        return self.head(self.trunk(x))
 
 
 class CoordChannels(nn.Module):
@@ -149,18 +153,51 @@ class StudentFast(nn.Module):
         self.features = nn.Sequential(*blocks)
         self.head = _regression_head(c_in)
 
+    def trunk(self, x: torch.Tensor) -> torch.Tensor:
+        """The feature maps the head pools."""
+        return self.features(self.stem(self.coords(x)))
+
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return self.head(self.features(self.stem(self.coords(x))))
+        return self.head(self.trunk(x))
+
+
+class HeadingTold(nn.Module):
+    """A student network also told the car's heading (not the paper's student).
+
+    The (cos, sin) of the drone's yaw relative to the car's nose
+    (:func:`nser.data.student_data.heading_input`) is embedded (Linear 2→32, GELU) and joins
+    the pooled image features at the head's first layer. On a car whose shape no training car
+    had, the image alone cannot tell its nose from its tail; the heading, which the
+    heading-ordered teacher also flies by (the goal's heading and the drone's compass), can.
+    """
+
+    EMBED = 32
+
+    def __init__(self, base: nn.Module) -> None:
+        super().__init__()
+        c_in = base.head[2].in_features
+        base.head[2] = nn.Linear(c_in + self.EMBED, base.head[2].out_features)
+        self.base = base
+        self.embed = nn.Sequential(nn.Linear(2, self.EMBED), nn.GELU())
+        self.train_channels_last = base.train_channels_last
+
+    def forward(self, x: torch.Tensor, heading: torch.Tensor) -> torch.Tensor:
+        head = self.base.head
+        pooled = head[1](head[0](self.base.trunk(x)))  # average pool, flatten
+        told = self.embed(heading.to(pooled.dtype))
+        return head[2:](torch.cat([pooled, told], dim=1))
 
 
 ARCHS: dict[str, type[nn.Module]] = {"student": StudentNet, "student_fast": StudentFast}
 
 
-def build_student(name: str) -> nn.Module:
-    """The student network named ``name``: ``student`` (paper) or ``student_fast``."""
+def build_student(name: str, heading_input: bool = False) -> nn.Module:
+    """The student network named ``name``: ``student`` (paper) or ``student_fast``; told the
+    heading (:class:`HeadingTold`) with ``heading_input``."""
     if name not in ARCHS:
         raise ConfigError(f"model.arch={name!r} is not a student; choose one of {sorted(ARCHS)}.")
-    return ARCHS[name]()
+    net = ARCHS[name]()
+    return HeadingTold(net) if heading_input else net
 
 
 def count_flops(
@@ -171,9 +208,12 @@ def count_flops(
     p = next(model.parameters(), None)
     device = p.device if p is not None else torch.device("cpu")
     model.eval()
+    args = [torch.zeros(input_shape, device=device)]
+    if isinstance(model, HeadingTold):
+        args.append(torch.zeros(input_shape[0], 2, device=device))
     try:
         with torch.no_grad(), FlopCounterMode(display=False) as counter:
-            model(torch.zeros(input_shape, device=device))
+            model(*args)
     finally:
         model.train(was_training)
     return int(counter.get_total_flops())
@@ -197,10 +237,12 @@ class StudentModule(L.LightningModule):
     Hyper-parameters (all saved in checkpoints): ``arch`` (student | student_fast), ``lr``,
     ``weight_decay``, ``lr_schedule`` (constant | cosine), ``bounds`` (the label bounds as
     ``{"lo": [3], "hi": [3]}``; a preset name or CommandBounds is accepted and stored as that
-    dict), ``image_size`` (input side).
+    dict), ``image_size`` (input side), ``heading_input`` (told the car's heading too:
+    :class:`HeadingTold`).
 
-    Batches are ``(image, label, cmd)`` from :class:`nser.data.student_data.StudentDataset`:
-    the normalised label drives the loss, the teacher's integer command the PCMD error.
+    Batches are ``(image, label, cmd)`` from :class:`nser.data.student_data.StudentDataset`,
+    and ``heading`` (N, 2) fourth for a student told the heading: the normalised label drives
+    the loss, the teacher's integer command the PCMD error.
     Logged: ``train/loss`` (per step), ``train/loss_epoch``, ``val/loss`` (per epoch; monitor it
     for early stopping and checkpoints), ``val/mae_pcmd`` and ``val/mae_pcmd_{roll,pitch,yaw}``
     (mean absolute error in integer PCMD percent); the same with ``test/`` in ``trainer.test``.
@@ -214,6 +256,7 @@ class StudentModule(L.LightningModule):
         weight_decay: float = 0.0,
         image_size: int = INPUT_SIZE,
         lr_schedule: str = "constant",
+        heading_input: bool = False,
     ) -> None:
         super().__init__()
         if not (isinstance(lr, (int, float)) and lr > 0):
@@ -229,20 +272,41 @@ class StudentModule(L.LightningModule):
         bounds = b.to_dict()
         self.save_hyperparameters()
         self.bounds = b
-        self.net = build_student(arch)
+        self.heading_input = bool(heading_input)
+        self.net = build_student(arch, self.heading_input)
         self.loss_fn = nn.MSELoss()
         self.register_buffer("bound_lo", torch.tensor(b.lo, dtype=torch.float32), persistent=False)
         self.register_buffer("bound_hi", torch.tensor(b.hi, dtype=torch.float32), persistent=False)
         self.inference_precision = "fp32"
         self.channels_last = False
         # Lightning's model summary then shows input/output shapes and the FLOPs a frame
-        self.example_input_array = torch.zeros(1, 3, image_size, image_size)
+        x = torch.zeros(1, 3, image_size, image_size)
+        self.example_input_array = (x, torch.zeros(1, 2)) if self.heading_input else x
 
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        """Normalised commands in [−1, 1], shape (N, 3)."""
+    def forward(self, x: torch.Tensor, heading: torch.Tensor | None = None) -> torch.Tensor:
+        """Normalised commands in [−1, 1], shape (N, 3); ``heading`` (N, 2) for a student told
+        the heading."""
         if self.channels_last:
             x = x.contiguous(memory_format=torch.channels_last)
-        return self.net(x)
+        if not self.heading_input:
+            return self.net(x)
+        if heading is None:
+            raise DataError(
+                "this student is told the car's heading (model.heading_input=true) and was "
+                "given none: train it on label tables with yaw and car_heading columns."
+            )
+        return self.net(x, heading)
+
+    def _inputs(self, batch) -> tuple[torch.Tensor, ...]:
+        """The network's inputs of a batch: the images, and the headings when told them."""
+        if not self.heading_input:
+            return (batch[0],)
+        if len(batch) < 4:
+            raise DataError(
+                "this student is told the car's heading (model.heading_input=true), but its "
+                "batches carry none: build the data with StudentDataModule(heading=True)."
+            )
+        return batch[0], batch[3]
 
     def set_layout(self, channels_last: bool) -> None:
         """Memory layout of the network's weights and of the inputs :meth:`forward` passes on."""
@@ -260,7 +324,7 @@ class StudentModule(L.LightningModule):
 
     def training_step(self, batch, batch_idx: int) -> torch.Tensor:
         x, y = batch[0], batch[1]
-        loss = self.loss_fn(self(x).float(), y)
+        loss = self.loss_fn(self(*self._inputs(batch)).float(), y)
         self.log("train/loss", loss, on_step=True, on_epoch=False, prog_bar=True)
         self.log("train/loss_epoch", loss, on_step=False, on_epoch=True, batch_size=len(x))
         return loss
@@ -268,7 +332,7 @@ class StudentModule(L.LightningModule):
     def _evaluate(self, batch, prefix: str) -> torch.Tensor:
         x, y = batch[0], batch[1]
         n = len(x)
-        y_hat = self(x).float()
+        y_hat = self(*self._inputs(batch)).float()
         loss = self.loss_fn(y_hat, y)
         cmd = batch[2].float() if len(batch) > 2 else self.to_pcmd(y)
         err = (self.to_pcmd(y_hat) - cmd).abs()  # (N, 3) in PCMD percent
@@ -286,8 +350,8 @@ class StudentModule(L.LightningModule):
 
     def predict_step(self, batch, batch_idx: int) -> torch.Tensor:
         """Integer PCMD commands (N, 3) as an int64 tensor."""
-        x = batch[0] if isinstance(batch, (list, tuple)) else batch
-        return self.to_pcmd(self(x)).long()
+        inputs = self._inputs(batch) if isinstance(batch, (list, tuple)) else (batch,)
+        return self.to_pcmd(self(*inputs)).long()
 
     def configure_optimizers(self):
         """Adam at ``lr`` (the paper's); ``lr_schedule=cosine`` anneals it to 5 % over
@@ -317,6 +381,11 @@ class StudentModule(L.LightningModule):
         from nser.core.precision import resolve_inference_precision
 
         check_choice("controller.conv", conv, INFERENCE_CONVS)
+        if conv == "winograd" and self.heading_input:
+            raise ConfigError(
+                "controller.conv=winograd does not convert a student told the heading "
+                "(model.heading_input): fly it with controller.conv=direct."
+            )
         if conv == "winograd":
             if precision not in ("auto", "fp32"):
                 raise ConfigError(
@@ -342,9 +411,12 @@ class StudentModule(L.LightningModule):
         return "direct" if self.__dict__.get("_inference_net") is None else "winograd"
 
     @torch.inference_mode()
-    def predict_pcmd(self, rgb: np.ndarray, rounded: bool = True) -> np.ndarray:
+    def predict_pcmd(
+        self, rgb: np.ndarray, rounded: bool = True, heading: np.ndarray | None = None
+    ) -> np.ndarray:
         """One RGB uint8 frame (H, W, 3) → integer PCMD (roll, pitch, yaw), shape (3,); with
-        ``rounded=False`` the de-normalised command before rounding (float64).
+        ``rounded=False`` the de-normalised command before rounding (float64). A student told
+        the heading needs ``heading``, the (2,) :func:`~nser.data.student_data.heading_input`.
 
         Same preprocessing as training (:func:`nser.data.student_data.preprocess`), eval-mode
         batch norm, this checkpoint's bounds, :attr:`inference_precision` (fp32 by default).
@@ -356,9 +428,14 @@ class StudentModule(L.LightningModule):
         self.eval()
         try:
             x = preprocess(rgb, self.hparams.image_size).unsqueeze(0).to(self.device)
+            h = None
+            if heading is not None:
+                h = torch.as_tensor(
+                    np.asarray(heading, np.float32).reshape(1, 2), device=self.device
+                )
             fused = self.__dict__.get("_inference_net")
             with inference_autocast(self.inference_precision, str(self.device)):
-                y = (fused(x) if fused is not None else self(x))[0].float()
+                y = (fused(x) if fused is not None else self(x, h))[0].float()
         finally:
             self.train(was_training)
         if not rounded:

@@ -310,6 +310,7 @@ def train_student_task(c: dict, out: Path) -> dict[str, Any]:
         image_size=int(d["image_size"]),
         val_label_tables=d.get("val_labels"),
         hflip=float(d.get("hflip", 0.0)),
+        heading=bool(m.get("heading_input", False)),  # the model's input decides the data's
     )
     # resolve the bounds once (a preset, computed from the tables, or the init checkpoint's) so the
     # module and the data module record the same numbers
@@ -335,6 +336,7 @@ def train_student_task(c: dict, out: Path) -> dict[str, Any]:
         weight_decay=float(m["weight_decay"]),
         image_size=int(d["image_size"]),
         lr_schedule=str(m.get("lr_schedule", "constant")),
+        heading_input=bool(m.get("heading_input", False)),
     )
     if init:
         if not Path(str(init)).is_file():
@@ -347,6 +349,13 @@ def train_student_task(c: dict, out: Path) -> dict[str, Any]:
             if arch != m["arch"]:
                 raise DataError(
                     f"init_checkpoint {init} holds a {arch} student but model.arch={m['arch']}; set model.arch={arch}."
+                )
+            told = bool(state["hyper_parameters"].get("heading_input", False))
+            if told != module.heading_input:
+                have, want = str(told).lower(), str(module.heading_input).lower()
+                raise DataError(
+                    f"init_checkpoint {init} holds a student with heading_input={have} but "
+                    f"model.heading_input={want}; set model.heading_input={have}."
                 )
             module.load_state_dict(state["state_dict"])
         except (KeyError, RuntimeError, TypeError) as exc:
