@@ -11,6 +11,8 @@ dagger:
   student: ???            # the round-0 student (.ckpt): the best_checkpoint of experiment=student_pretrain_sim
   labels: ???             # [labels.csv, ...] it was trained on: rehearsed in every round
   goal_file: null         # goal keypoints JSON for labelling (null: captured from the twin's goal pose)
+  sim: null               # the sim config the flights fly in and their labels use (e.g. twin_random,
+                          #   each flight a new scene); null: generate's and label's default twin
   rounds: 1
   runs_per_pose: 4        # DAgger flights a start pose and round (the last val_runs_per_pose: val split)
   val_runs_per_pose: 1

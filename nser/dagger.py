@@ -15,7 +15,8 @@ Each step is the job a user would run, in ``round<r>-<step>-<hash>`` under this 
 cached and resumed like the pipeline's stages; any override given to this job that is not its
 own (``preset=quick``, ``++camera.width=320``) goes to the three jobs. Each round trains the
 architecture of ``dagger.student`` (read from its checkpoint), whatever the preset's
-``model.arch``: the paper's student stays the paper's student.
+``model.arch``: the paper's student stays the paper's student, and a student told the heading
+(``model.heading_input``) stays told it.
 """
 
 from __future__ import annotations
@@ -66,14 +67,16 @@ def _listed(value: Any, key: str) -> list[str]:
     return [str(f) for f in items]
 
 
-def student_arch(ckpt: str) -> str:
-    """The ``model.arch`` a student checkpoint of this project holds (DataError otherwise)."""
+def student_model(ckpt: str) -> tuple[str, bool]:
+    """The ``model.arch`` and ``model.heading_input`` a student checkpoint of this project
+    holds (DataError otherwise)."""
     from nser.training.tasks import _read_checkpoint
 
     state = _read_checkpoint(ckpt, key="dagger.student")
     try:
-        return str(state["hyper_parameters"]["arch"])
-    except (KeyError, TypeError) as exc:
+        hp = state["hyper_parameters"]
+        return str(hp["arch"]), bool(hp.get("heading_input", False))
+    except (KeyError, TypeError, AttributeError) as exc:
         raise DataError(
             f"dagger.student={ckpt} is not a student checkpoint of this project (no {exc}); give "
             "the best_checkpoint of `python -m nser.train experiment=student_pretrain_sim`."
@@ -81,7 +84,7 @@ def student_arch(ckpt: str) -> str:
 
 
 def round_steps(
-    d: dict, seed: int, r: int, student: str, arch: str = "student_fast"
+    d: dict, seed: int, r: int, student: str, arch: str = "student_fast", told: bool = False
 ) -> list[tuple[str, str, list[str]]]:
     """The (step, job, overrides) of round ``r``'s three steps, without what comes from the step
     before (the flights' folder, the labels so far): :func:`run` adds those as it goes."""
@@ -103,7 +106,16 @@ def round_steps(
             ],
         ),
         ("labels", "label", ["label.progress=false"]),
-        ("train", "train", ["experiment=student_dagger", f"seed={seed}", f"model.arch={arch}"]),
+        (
+            "train",
+            "train",
+            [
+                "experiment=student_dagger",
+                f"seed={seed}",
+                f"model.arch={arch}",
+                *(["model.heading_input=true"] if told else []),  # earlier caches keep their keys
+            ],
+        ),
     ]
 
 
@@ -133,14 +145,16 @@ def run(cfg: DictConfig, out: Path) -> dict:
         )
     labels = _listed(d["labels"], "dagger.labels")
     rounds = int(d["rounds"])
-    arch = student_arch(student) if rounds > 0 else ""
+    arch, told = student_model(student) if rounds > 0 else ("", False)
     common = forwarded(_task_overrides())
     goal = [f"goal.file={d['goal_file']}"] if d.get("goal_file") else []
+    # the scenes the flights fly in and their labels rebuild (train has no sim)
+    scene = [f"sim={d['sim']}"] if d.get("sim") else []
     history = []
     for r in range(1, rounds + 1):
-        flights, lab, train = round_steps(d, int(c["seed"]), r, student, arch)
-        f = _step(out, r, flights[0], flights[1], [*common, *flights[2]])
-        lab_args = [*common, *lab[2], f"label.source={f['dir']}", *goal]
+        flights, lab, train = round_steps(d, int(c["seed"]), r, student, arch, told)
+        f = _step(out, r, flights[0], flights[1], [*common, *scene, *flights[2]])
+        lab_args = [*common, *scene, *lab[2], f"label.source={f['dir']}", *goal]
         lb = _step(out, r, lab[0], lab[1], lab_args)
         labels = [*labels, str(lb["labels_csv"])]
         train_args = [

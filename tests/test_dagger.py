@@ -98,21 +98,56 @@ def test_generate_specs_carry_the_student_and_refuse_a_missing_one(tmp_path):
 
 
 def test_dagger_rounds_train_the_architecture_of_the_given_student(tmp_path):
-    """The paper's student stays the paper's student, whatever the preset's model.arch."""
+    """The paper's student stays the paper's student, whatever the preset's model.arch; a
+    student told the heading stays told it."""
     import torch
 
-    from nser.dagger import round_steps, student_arch
+    from nser.dagger import round_steps, student_model
 
     ck = tmp_path / "s.ckpt"
     torch.save({"hyper_parameters": {"arch": "student"}, "state_dict": {}}, ck)
-    assert student_arch(str(ck)) == "student"
+    assert student_model(str(ck)) == ("student", False)
     d = {"seed": 1, "runs_per_pose": 2, "val_runs_per_pose": 1, "gimbals": [45]}
     d |= {"beta": 0.3, "hold_steps": 5}
-    (_, job, args) = round_steps(d, 0, 2, str(ck), student_arch(str(ck)))[2]
+    (_, job, args) = round_steps(d, 0, 2, str(ck), *student_model(str(ck)))[2]
     assert job == "train" and "model.arch=student" in args and "seed=0" in args
+    assert not any("heading_input" in a for a in args)  # an image-only round's stage is as before
     flights = round_steps(d, 0, 2, str(ck), "student")[0][2]
     assert "generate.seed=2" in flights and not any(a.startswith("model.") for a in flights)
+    told = tmp_path / "told.ckpt"
+    torch.save({"hyper_parameters": {"arch": "student_fast", "heading_input": True}}, told)
+    assert student_model(str(told)) == ("student_fast", True)
+    assert "model.heading_input=true" in round_steps(d, 0, 1, str(told), "student_fast", True)[2][2]
     bad = tmp_path / "bad.ckpt"
     torch.save({"state_dict": {}}, bad)
     with pytest.raises(DataError, match="dagger.student=.*bad.ckpt"):
-        student_arch(str(bad))
+        student_model(str(bad))
+
+
+def test_dagger_sim_goes_to_the_flights_and_labels_only(tmp_path, monkeypatch):
+    """dagger.sim=twin_random: the round's flights fly randomised scenes and the labels rebuild
+    them; the training job, which has no sim, is not given it."""
+    import torch
+    from omegaconf import OmegaConf
+
+    import nser.dagger as dg
+
+    ck, labels = tmp_path / "s.ckpt", tmp_path / "labels.csv"
+    torch.save({"hyper_parameters": {"arch": "student_fast", "heading_input": True}}, ck)
+    labels.write_text("image,run,cmd_roll,cmd_pitch,cmd_yaw\n")
+    calls = []
+
+    def step(out, r, name, job, args):
+        calls.append((job, args))
+        return {"dir": str(tmp_path / name), "labels_csv": str(labels), "best_checkpoint": str(ck)}
+
+    monkeypatch.setattr(dg, "_step", step)
+    monkeypatch.setattr(dg, "_task_overrides", lambda: ["preset=quick"])
+    d = {"student": str(ck), "labels": [str(labels)], "rounds": 1, "sim": "twin_random"}
+    d |= {"goal_file": None, "seed": 1, "runs_per_pose": 2, "val_runs_per_pose": 1}
+    d |= {"gimbals": [45], "beta": 0.3, "hold_steps": 5}
+    dg.run(OmegaConf.create({"dagger": d, "seed": 0}), tmp_path)
+    jobs = dict(calls)
+    assert "sim=twin_random" in jobs["generate"] and "sim=twin_random" in jobs["label"]
+    assert not any(a.startswith("sim") for a in jobs["train"])
+    assert "model.heading_input=true" in jobs["train"] and "preset=quick" in jobs["train"]

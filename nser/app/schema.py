@@ -239,6 +239,7 @@ RULES: dict[str, Rule] = {
     "dagger.hold_steps": POSITIVE_INT,
     "dagger.gimbals": ListOf(GIMBAL),
     "dagger.seed": COUNT,
+    "dagger.sim": Rule("str", nullable=True),
     # label
     "label.name": STR,
     "label.source": Rule(("str", "list"), nullable=True, min_len=1, item=STR),
