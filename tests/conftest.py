@@ -43,6 +43,17 @@ def twin(sim_cfg, camera_cfg):
     t.close()
 
 
+@pytest.fixture(scope="module")
+def one_torch_thread():
+    """One intra-op thread: on a shared 2-core machine spinning OpenMP threads cost 5-10×."""
+    import torch
+
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(n)
+
+
 @pytest.fixture(autouse=True)
 def _no_hydra_state_between_tests():
     """A test that composes a config leaves Hydra's globals set (its overrides, a run folder of

@@ -24,12 +24,7 @@ from nser.models.student import HeadingTold, StudentModule, build_student, count
 SIM = CommandBounds.preset("sim")
 
 
-@pytest.fixture(autouse=True, scope="module")
-def _one_thread():
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def test_heading_input_is_the_yaw_relative_to_the_nose():

@@ -46,13 +46,7 @@ SIM = CommandBounds.preset("sim")
 CMDS = list(CMD_COLUMNS)
 
 
-@pytest.fixture(autouse=True, scope="module")
-def _one_thread():
-    """One intra-op thread: on a shared 2-core machine spinning OpenMP threads cost 5-10×."""
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 # --- synthetic teacher-labelled frames --------------------------------------------------------

@@ -164,7 +164,7 @@ def read_label_table(path: str | os.PathLike, heading: bool = False) -> pd.DataF
         df = df[_parse_valid(df["valid"], path).to_numpy()]
     df = df.reset_index(drop=True)
     cmds = df[list(CMD_COLUMNS)].apply(pd.to_numeric, errors="coerce")
-    bad = ~np.isfinite(cmds.to_numpy(dtype=np.float64)).all(axis=1)
+    bad = _non_finite_rows(cmds.to_numpy(dtype=np.float64))
     if bad.any():
         row = int(np.flatnonzero(bad)[0])
         raise DataError(
@@ -192,6 +192,11 @@ def read_label_table(path: str | os.PathLike, heading: bool = False) -> pd.DataF
     )
 
 
+def _non_finite_rows(values: np.ndarray) -> np.ndarray:
+    """Rows (bool mask) of a 2-D array with a missing or non-finite value."""
+    return ~np.isfinite(values).all(axis=1)
+
+
 def _heading_columns(df: pd.DataFrame, path: Path) -> dict[str, np.ndarray]:
     """The ``yaw`` and ``car_heading`` columns of a table for a heading-told student, checked."""
     missing = [c for c in HEADING_COLUMNS if c not in df.columns]
@@ -204,7 +209,7 @@ def _heading_columns(df: pd.DataFrame, path: Path) -> dict[str, np.ndarray]:
             "goal.heading_deg), or train with model.heading_input=false."
         )
     vals = df[list(HEADING_COLUMNS)].apply(pd.to_numeric, errors="coerce").to_numpy(np.float64)
-    bad = ~np.isfinite(vals).all(axis=1)
+    bad = _non_finite_rows(vals)
     if bad.any():
         row = int(np.flatnonzero(bad)[0])
         raise DataError(

@@ -132,7 +132,7 @@ class StudentController:
             yaw = (obs.pose or {}).get("yaw")
             if yaw is None or not np.isfinite(yaw):
                 self._carry = np.zeros(3)  # no yaw, no heading: hover
-                return _hover(valid=False)
+                return _decision(np.zeros(3, np.int64), np.zeros(3), valid=False)
             kw["heading"] = heading_input(float(yaw), self.car_heading)
         if self.quantize == "round":
             raw = np.asarray(self.module.predict_pcmd(obs.rgb, **kw), dtype=np.float64)
@@ -146,22 +146,14 @@ class StudentController:
             pcmd = round_pcmd(want)
             if self.quantize == "error_feedback":
                 self._carry = np.clip(want - pcmd, -0.5, 0.5)
-        return Decision(
-            pcmd=pcmd,
-            v=raw.astype(float),
-            keypoints=None,
-            error=None,
-            error_norm=None,
-            cond=None,
-            valid=True,
-        )
+        return _decision(pcmd, raw)
 
 
-def _hover(valid: bool) -> Decision:
-    z = np.zeros(3, np.int64)
+def _decision(pcmd: np.ndarray, v: np.ndarray, valid: bool = True) -> Decision:
+    """A student's decision: no keypoints, no image error of its own."""
     return Decision(
-        pcmd=z,
-        v=z.astype(float),
+        pcmd=pcmd,
+        v=np.asarray(v, float),
         keypoints=None,
         error=None,
         error_norm=None,
