@@ -376,7 +376,7 @@ def _student(name: str, ctx: Mapping[str, Any], device: str, out: Path) -> Evalu
 
     kw = {}
     if getattr(module, "heading_input", False):  # told the heading: time it with one given
-        from nser.data.student_data import heading_input
+        from nser.geometry.heading import heading_input
 
         kw["heading"] = heading_input(0.0, 0.0)
         info["heading_input"] = True

@@ -10,7 +10,7 @@ A *label table* is a CSV with one row per frame::
     valid      optional bool: rows with valid False are skipped (e.g. the teacher lost the car)
     yaw        optional: the drone's yaw (rad) at the frame, and
     car_heading  the heading of the car's nose (rad, the same yaw frame): the input of a student
-               told the heading (``model.heading_input``; :func:`heading_input`)
+               told the heading (``model.heading_input``; :func:`~nser.geometry.heading.heading_input`)
 
 Preprocessing has one home, :func:`preprocess` (BGR→RGB is done when reading, then a resize to
 224², ImageNet mean/std on RGB); the dataset and the flying student both use it. Labels are
@@ -34,6 +34,7 @@ from torch.utils.data import DataLoader, Dataset, get_worker_info
 
 from nser.core.errors import ConfigError, DataError
 from nser.data.normalization import CommandBounds, normalize, resolve_bounds
+from nser.geometry.heading import HEADING_MIRROR, heading_input
 
 log = logging.getLogger(__name__)
 
@@ -81,18 +82,6 @@ def resize_rgb(rgb: np.ndarray, size: int = IMAGE_SIZE) -> np.ndarray:
     return cv2.resize(
         rgb, (size, size), interpolation=cv2.INTER_AREA if shrink else cv2.INTER_LINEAR
     )
-
-
-def heading_input(yaw: np.ndarray | float, car_heading: np.ndarray | float) -> np.ndarray:
-    """The heading a student is told: (cos, sin) of the drone's yaw relative to the car's nose,
-    float32 (..., 2). At the goal, behind the car, the angle is 0; in front of it, facing the
-    nose, ±π: the two views a car's unseen shape can make alike. A mirrored frame mirrors the
-    angle (sin changes sign: :data:`HEADING_MIRROR`)."""
-    a = np.asarray(yaw, np.float64) - np.asarray(car_heading, np.float64)
-    return np.stack([np.cos(a), np.sin(a)], axis=-1).astype(np.float32)
-
-
-HEADING_MIRROR = np.array([1.0, -1.0], np.float32)
 
 
 def to_tensor(rgb: np.ndarray) -> torch.Tensor:

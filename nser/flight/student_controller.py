@@ -28,6 +28,7 @@ from nser.core.errors import ConfigError, DataError
 from nser.data.normalization import round_pcmd
 from nser.flight.types import STUDENT_TERMINATION, Decision
 from nser.geometry.camera import Intrinsics
+from nser.geometry.heading import heading_input
 from nser.perception.base import Observation
 
 QUANTIZERS = ("round", "error_feedback")
@@ -127,8 +128,6 @@ class StudentController:
             raise DataError("controller=student needs RGB frames, and the backend gave none.")
         kw: dict[str, Any] = {}
         if self.told:
-            from nser.data.student_data import heading_input
-
             yaw = (obs.pose or {}).get("yaw")
             if yaw is None or not np.isfinite(yaw):
                 self._carry = np.zeros(3)  # no yaw, no heading: hover

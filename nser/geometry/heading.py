@@ -78,3 +78,15 @@ def heading_shift(
             return None
         gaps.append(abs(wrap_angle(h - heading)))
     return int(np.argmin(gaps))
+
+
+def heading_input(yaw: np.ndarray | float, car_heading: np.ndarray | float) -> np.ndarray:
+    """The heading a student is told: (cos, sin) of the drone's yaw relative to the car's nose,
+    float32 (..., 2). At the goal, behind the car, the angle is 0; in front of it, facing the
+    nose, ±π: the two views a car's unseen shape can make alike. A mirrored frame mirrors the
+    angle (sin changes sign: :data:`HEADING_MIRROR`)."""
+    a = np.asarray(yaw, np.float64) - np.asarray(car_heading, np.float64)
+    return np.stack([np.cos(a), np.sin(a)], axis=-1).astype(np.float32)
+
+
+HEADING_MIRROR = np.array([1.0, -1.0], np.float32)

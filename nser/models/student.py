@@ -165,7 +165,7 @@ class HeadingTold(nn.Module):
     """A student network also told the car's heading (not the paper's student).
 
     The (cos, sin) of the drone's yaw relative to the car's nose
-    (:func:`nser.data.student_data.heading_input`) is embedded (Linear 2→32, GELU) and joins
+    (:func:`nser.geometry.heading.heading_input`) is embedded (Linear 2→32, GELU) and joins
     the pooled image features at the head's first layer. On a car whose shape no training car
     had, the image alone cannot tell its nose from its tail; the heading, which the
     heading-ordered teacher also flies by (the goal's heading and the drone's compass), can.
@@ -381,12 +381,12 @@ class StudentModule(L.LightningModule):
         from nser.core.precision import resolve_inference_precision
 
         check_choice("controller.conv", conv, INFERENCE_CONVS)
-        if conv == "winograd" and self.heading_input:
-            raise ConfigError(
-                "controller.conv=winograd does not convert a student told the heading "
-                "(model.heading_input): fly it with controller.conv=direct."
-            )
         if conv == "winograd":
+            if self.heading_input:
+                raise ConfigError(
+                    "controller.conv=winograd does not convert a student told the heading "
+                    "(model.heading_input): fly it with controller.conv=direct."
+                )
             if precision not in ("auto", "fp32"):
                 raise ConfigError(
                     f"controller.conv=winograd runs in fp32, not precision={precision!r}: set "
@@ -416,7 +416,7 @@ class StudentModule(L.LightningModule):
     ) -> np.ndarray:
         """One RGB uint8 frame (H, W, 3) → integer PCMD (roll, pitch, yaw), shape (3,); with
         ``rounded=False`` the de-normalised command before rounding (float64). A student told
-        the heading needs ``heading``, the (2,) :func:`~nser.data.student_data.heading_input`.
+        the heading needs ``heading``, the (2,) :func:`~nser.geometry.heading.heading_input`.
 
         Same preprocessing as training (:func:`nser.data.student_data.preprocess`), eval-mode
         batch norm, this checkpoint's bounds, :attr:`inference_precision` (fp32 by default).
