@@ -234,8 +234,12 @@ def label_run(run: Path, c: dict, goals: _Goals, meta: dict | None = None) -> pd
     ext = meta.get("image_format", "jpg")
     yaw_col = next((k for k in YAW_COLUMNS if k in table.columns), None)
     yaws = table[yaw_col].to_numpy(float) if yaw_col else np.full(len(table), np.nan)
+    # a splitter told the heading splits by the car's nose: the twin's, where the run has it
+    noses = table["car_yaw"].to_numpy(float) if "car_yaw" in table.columns else None
+    if noses is None and getattr(perception, "told", False):
+        perception.set_heading(heading)
     rows = []
-    for i, yaw in zip(table["frame"].astype(int), yaws, strict=True):
+    for j, (i, yaw) in enumerate(zip(table["frame"].astype(int), yaws, strict=True)):
         img = run / "images" / f"{i:06d}.{ext}"
         part = None
         if c["perception"]["name"] == "oracle":
@@ -245,7 +249,8 @@ def label_run(run: Path, c: dict, goals: _Goals, meta: dict | None = None) -> pd
             if not perception.needs_rgb
             else cv2.cvtColor(cv2.imread(str(img)), cv2.COLOR_BGR2RGB)
         )
-        d = ctrl(Observation(t=float(i), rgb=rgb, part=part, pose={"yaw": float(yaw)}))
+        extra = {} if noses is None else {"car_heading": float(noses[j])}
+        d = ctrl(Observation(float(i), rgb, part, pose={"yaw": float(yaw)}, extra=extra))
         if not d.valid:
             continue
         rows.append(

@@ -94,12 +94,14 @@ class _PerFrameSize:
             seg, splitter, float(self.p.get("min_car_pixels", 60)), uses_view=sized
         )
 
-    def __call__(self, rgb: np.ndarray, view: Any = None) -> Any:
+    takes_nose = True
+
+    def __call__(self, rgb: np.ndarray, view: Any = None, nose: Any = None) -> Any:
         hw = (int(rgb.shape[0]), int(rgb.shape[1]))
         key = hw if self.by_size else None
         if key not in self._built:
             self._built[key] = self._build(hw)
-        return self._built[key](rgb, view=view)
+        return self._built[key](rgb, view=view, nose=nose)
 
 
 def subsample(items: list, max_frames: int | None) -> list:

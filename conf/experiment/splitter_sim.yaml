@@ -17,6 +17,7 @@ model:
   roi_margin: 0.15
   roi_align: box              # box (frame axes) | principal (turned so the car lies lengthwise)
   context: none               # none (the paper's U-Net) | global (a whole-car code, a front-direction head and prior)
+                              # | told (told the car's nose on screen from the yaw, gimbal and car heading)
   full_size: [180, 320]       # full mode: frames resized to [H, W] for training and inference
   schedule:                   # per-part BCE first, the constraints ramped in over warmup_epochs
     bce: 1.0

@@ -44,6 +44,7 @@ class View:
     yaw: float  # the drone's yaw, rad
     pitch_down: float  # the gimbal's tilt below the horizon, rad
     height: float | None = None  # the camera's height above the ground, m (where recorded)
+    car_heading: float | None = None  # the car's nose heading, rad (where recorded: the twin)
 
     def ground(self) -> GroundView | None:
         """What casts this frame's pixels onto the ground (the car's size prior), where the run
@@ -51,6 +52,15 @@ class View:
         if self.height is None or not self.height > 0:
             return None
         return GroundView(self.intr, self.pitch_down, self.height)
+
+    def nose(self):
+        """What places the car's nose on screen for a splitter told the heading
+        (:class:`~nser.data.splitter_data.NoseView`), where the run recorded the car's heading."""
+        if self.car_heading is None:
+            return None
+        from nser.data.splitter_data import NoseView
+
+        return NoseView(self.intr, self.yaw, self.pitch_down, self.car_heading)
 
 
 @dataclass
@@ -467,13 +477,16 @@ def run_views(run: Path, meta: dict) -> dict[str, View]:
     )
     z_col = next((k for k in HEIGHT_COLUMNS if k in table.columns), None)
     heights = table[z_col].to_numpy(float) if z_col else np.full(len(table), np.nan)
+    cars = table["car_yaw"].to_numpy(float) if "car_yaw" in table.columns else heights * np.nan
     views = {}
-    for i, yaw, g, z in zip(
-        table["frame"].astype(int), table[yaw_col].to_numpy(float), gimbal, heights, strict=True
+    frames = table["frame"].astype(int)
+    for i, yaw, g, z, car in zip(
+        frames, table[yaw_col].to_numpy(float), gimbal, heights, cars, strict=True
     ):
         if np.isfinite(yaw) and np.isfinite(g):
             h = float(z) if np.isfinite(z) else None
-            views[frame_name(int(i))] = View(intr, float(yaw), float(np.radians(g)), h)
+            nose = float(car) if np.isfinite(car) else None
+            views[frame_name(int(i))] = View(intr, float(yaw), float(np.radians(g)), h, nose)
     return views
 
 

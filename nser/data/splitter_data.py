@@ -37,7 +37,9 @@ from torch.utils.data import DataLoader, Dataset
 
 from nser.core.errors import ConfigError, DataError, check_choice
 from nser.core.io import read_json
-from nser.geometry.obb import PART_BACK, PART_FRONT
+from nser.geometry.camera import Intrinsics
+from nser.geometry.heading import image_heading
+from nser.geometry.obb import PART_BACK, PART_FRONT, mask_centroid
 
 INPUT_MODES = ("full", "roi")
 ROI_ALIGNS = ("box", "principal")
@@ -242,6 +244,48 @@ def prepare_input(
     return rgb, mask, parts, None
 
 
+@dataclass(frozen=True)
+class NoseView:
+    """What tells a splitter (``model.context=told``) where the car's nose is on screen: the
+    frame's camera, the drone's yaw, the gimbal's tilt below the horizon and the car's nose
+    heading on the ground (rad, the yaw's frame)."""
+
+    intr: Intrinsics
+    yaw: float
+    pitch_down: float
+    heading: float
+
+    def direction(self, mask: np.ndarray) -> np.ndarray | None:
+        """The unit direction (du, dv) of the car's nose at the mask's centroid, in the frame's
+        pixels; ``None`` for an empty mask or a centroid whose ray misses the ground."""
+        c = mask_centroid(np.asarray(mask) > 0)
+        if c is None:
+            return None
+        c = self.intr.undistort(np.asarray(c, float).reshape(1, 2))
+        return image_heading(c, self.intr, self.yaw, self.pitch_down, self.heading)
+
+
+def input_direction(
+    direction: np.ndarray,
+    roi: Box | np.ndarray | None,
+    frame_hw: Sequence[int],
+    net_hw: Sequence[int],
+) -> np.ndarray:
+    """A frame-pixel direction as the network's input sees it (:func:`prepare_input`'s ``roi``):
+    unchanged in a frame-aligned square crop, turned with a principal-axis ROI, scaled per axis
+    where a whole frame is resized."""
+    d = np.asarray(direction, np.float64).reshape(2)
+    if isinstance(roi, np.ndarray):
+        d = roi[:, :2] @ d
+    elif roi is None:
+        d = d * np.array([net_hw[1] / frame_hw[1], net_hw[0] / frame_hw[0]])
+    return _unit(d)
+
+
+def _unit(d: np.ndarray) -> np.ndarray:
+    return (d / max(float(np.hypot(*d)), 1e-12)).astype(np.float32)
+
+
 # ---------------------------------------------------------------------------------------------
 # Sources → frames
 # ---------------------------------------------------------------------------------------------
@@ -254,6 +298,7 @@ class SplitterFrame:
     image: Path
     mask: Path | None
     parts: Path
+    view: NoseView | None = None  # for a splitter told the heading
 
 
 def _as_paths(sources: str | Path | Sequence[str | Path] | None) -> list[Path]:
@@ -316,10 +361,49 @@ def _car_pixels(run: Path) -> dict[str, int] | None:
     return {f"{int(f):06d}": int(c) for f, c in zip(df["frame"], df["car_pixels"], strict=True)}
 
 
-def index_frames(runs: Sequence[Path], min_mask_pixels: int = 20) -> list[SplitterFrame]:
-    """The usable frames of ``runs``: a part map, its image, and a car of ``min_mask_pixels``."""
+VIEW_COLUMNS = ("drone_yaw", "gimbal_deg", "car_yaw")
+
+
+def nose_views(run: Path) -> dict[str, NoseView]:
+    """Each frame's :class:`NoseView` from a run's table (``drone_yaw``, ``gimbal_deg``,
+    ``car_yaw``) and its ``meta.json`` intrinsics; a run without them is a DataError naming what
+    is missing."""
+    from nser.data.runs import read_table
+
+    meta_path = run / "meta.json"
+    meta = read_json(meta_path) if meta_path.is_file() else {}
+    if "intrinsics" not in meta:
+        raise DataError(
+            f"{meta_path} has no 'intrinsics', so a splitter told the heading "
+            "(model.context=told) cannot place the car's nose on its frames. Train it on twin "
+            "runs (python -m nser.generate), or use model.context=none for these runs."
+        )
+    df = read_table(run)
+    missing = [c for c in ("frame", *VIEW_COLUMNS) if c not in df.columns]
+    if missing:
+        raise DataError(
+            f"the frame table of {run} has no column(s) {missing}: a splitter told the heading "
+            "(model.context=told) needs each frame's drone yaw, gimbal tilt and car heading. "
+            "Train it on twin runs (python -m nser.generate), or use model.context=none."
+        )
+    intr = Intrinsics.from_dict(meta["intrinsics"])
+    views = {}
+    for f, yaw, gimbal, car in zip(*(df[c] for c in ("frame", *VIEW_COLUMNS)), strict=True):
+        if np.isfinite([yaw, gimbal, car]).all():
+            views[f"{int(f):06d}"] = NoseView(
+                intr, float(yaw), math.radians(float(gimbal)), float(car)
+            )
+    return views
+
+
+def index_frames(
+    runs: Sequence[Path], min_mask_pixels: int = 20, told: bool = False
+) -> list[SplitterFrame]:
+    """The usable frames of ``runs``: a part map, its image, and a car of ``min_mask_pixels``;
+    ``told``: also the frame's :class:`NoseView` (frames without a finite one are skipped)."""
     frames: list[SplitterFrame] = []
     for run in runs:
+        views = nose_views(run) if told else None
         parts_dir = run / "parts"
         if not parts_dir.is_dir():
             raise DataError(
@@ -342,8 +426,9 @@ def index_frames(runs: Sequence[Path], min_mask_pixels: int = 20) -> list[Splitt
                 n = counts[part.stem]
             else:
                 n = int(np.count_nonzero(_read_gray(mask_path or part)))
-            if n >= min_mask_pixels:
-                frames.append(SplitterFrame(image, mask_path, part))
+            view = None if views is None else views.get(part.stem)
+            if n >= min_mask_pixels and (views is None or view is not None):
+                frames.append(SplitterFrame(image, mask_path, part, view))
     return frames
 
 
@@ -375,14 +460,15 @@ def load_frame(frame: SplitterFrame) -> tuple[np.ndarray, np.ndarray, np.ndarray
 # ---------------------------------------------------------------------------------------------
 
 
-def build_augmentation(vertical_flip: bool = False) -> Any:
+def build_augmentation(vertical_flip: bool = False, keypoints: bool = False) -> Any:
     """Photometric + geometric augmentation applied jointly to image, mask and part map.
 
     Labels live in image space, so a horizontal flip keeps front as front; ``vertical_flip``
     adds the mirror across the car's length (principal-axis ROIs, whose side of that axis is
     arbitrary). The small affine
     (scale, shift, rotation) also stands in for the ROI jitter of a YOLO mask vs the ground truth.
-    Hue shifts stay small: the car's colours are cues for its front.
+    Hue shifts stay small: the car's colours are cues for its front. ``keypoints``: points
+    (``xy``) follow the geometric transforms too; a told splitter's nose direction rides on two.
     """
     from nser._offline import ensure_offline
 
@@ -419,6 +505,9 @@ def build_augmentation(vertical_flip: bool = False) -> Any:
             A.GaussNoise(std_range=(0.01, 0.05), p=0.2),
         ],
         additional_targets={"parts": "mask"},
+        keypoint_params=A.KeypointParams(format="xy", remove_invisible=False)
+        if keypoints
+        else None,
     )
 
 
@@ -452,26 +541,36 @@ class SplitterDataset(Dataset):
         augment: bool = False,
         min_mask_pixels: int = 20,
         roi_align: str = "box",
+        told: bool = False,
     ) -> None:
         check_choice("data.input_mode", input_mode, INPUT_MODES)
         check_choice("model.roi_align", roi_align, ROI_ALIGNS)
+        self.told = bool(told)
         self.input_mode = input_mode
         self.roi_align = roi_align
         self.roi_size = _check_size("data.roi_size", roi_size)
         self.roi_margin = float(roi_margin)
         self.full_size = _check_full_size(full_size)
         self.runs = resolve_runs(sources, split)
-        self.frames = index_frames(self.runs, max(int(min_mask_pixels), 1))
+        self.frames = index_frames(self.runs, max(int(min_mask_pixels), 1), self.told)
         self.augment = (
-            build_augmentation(vertical_flip=roi_align == "principal") if augment else None
+            build_augmentation(vertical_flip=roi_align == "principal", keypoints=self.told)
+            if augment
+            else None
         )
 
     def __len__(self) -> int:
         return len(self.frames)
 
     def __getitem__(self, i: int) -> dict[str, torch.Tensor]:
-        rgb, mask, parts = load_frame(self.frames[i])
-        rgb, mask, parts, _ = prepare_input(
+        frame = self.frames[i]
+        rgb, mask, parts = load_frame(frame)
+        frame_hw, nose = mask.shape, None
+        if frame.view is not None:
+            nose = frame.view.direction(mask)
+            if nose is None:  # a car above the horizon: no nose to tell; the frame's own axis
+                nose = np.array([1.0, 0.0])
+        rgb, mask, parts, roi = prepare_input(
             rgb,
             mask,
             self.input_mode,
@@ -482,16 +581,28 @@ class SplitterDataset(Dataset):
             roi_align=self.roi_align,
         )
         mask = mask.astype(np.uint8)
+        if nose is not None:
+            nose = input_direction(nose, roi, frame_hw, mask.shape)
         if self.augment is not None:
-            out = self.augment(image=rgb, mask=mask, parts=parts)
+            extra = {}
+            if nose is not None:  # the direction as two points, so flips and turns carry it
+                c = np.array(mask.shape[::-1], np.float64) / 2.0
+                extra["keypoints"] = np.stack([c, c + 8.0 * nose])
+            out = self.augment(image=rgb, mask=mask, parts=parts, **extra)
             rgb, mask, parts = out["image"], out["mask"], out["parts"]
             parts = np.where(mask > 0, parts, 0)
+            if nose is not None:
+                k = np.asarray(out["keypoints"], np.float64)
+                nose = _unit(k[1] - k[0])
         target = np.stack([parts == PART_FRONT, parts == PART_BACK]).astype(np.float32)
-        return {
+        item = {
             "image": torch.from_numpy(np.ascontiguousarray(rgb.transpose(2, 0, 1))).float() / 255.0,
             "mask": torch.from_numpy((mask > 0)[None].astype(np.float32)),
             "target": torch.from_numpy(target),
         }
+        if nose is not None:
+            item["direction"] = torch.from_numpy(nose)
+        return item
 
 
 class SplitterDataModule(L.LightningDataModule):
@@ -511,6 +622,7 @@ class SplitterDataModule(L.LightningDataModule):
         augment: bool = True,
         min_mask_pixels: int = 20,
         roi_align: str = "box",
+        told: bool = False,
     ) -> None:
         super().__init__()
         check_choice("data.input_mode", input_mode, INPUT_MODES)
@@ -529,6 +641,7 @@ class SplitterDataModule(L.LightningDataModule):
             full_size=full_size,
             min_mask_pixels=min_mask_pixels,
             roi_align=roi_align,
+            told=bool(told),
         )
         self.batch_size = int(batch_size)
         self.num_workers = int(num_workers)

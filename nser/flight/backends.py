@@ -89,7 +89,12 @@ class TwinBackend(TwinDrone):
 
     def observe(self, rgb: bool) -> Observation:
         frame = self.render(rgb)
-        return Observation(t=self.drone.s.t, rgb=frame.rgb, part=frame.part, pose=self.state())
+        # the car's nose heading as the twin placed it (a told splitter's heading, where the
+        # flight was given none: on a real drone, goal.heading_deg)
+        extra = {"car_heading": float(frame.car["yaw"])} if "yaw" in frame.car else {}
+        return Observation(
+            t=self.drone.s.t, rgb=frame.rgb, part=frame.part, pose=self.state(), extra=extra
+        )
 
     def send(self, pcmd: np.ndarray, duration: float, delay: float = 0.0) -> None:
         """Hold ``pcmd`` for ``duration`` s from ``delay`` s of simulated time on (never before

@@ -121,6 +121,21 @@ def build_controller(
     return StudentController.from_config(cfg, intr, heading)
 
 
+def _told_nose(perception: Perception | None, goal_cfg: Mapping[str, Any], real: bool):
+    """The car's nose heading a splitter told the heading flies by (``goal.heading_deg``), or
+    None: no told splitter, or the twin, whose frames carry their car's heading."""
+    if not getattr(perception, "told", False):
+        return None
+    nose = configured_heading(goal_cfg)
+    if real and nose is None:
+        raise ConfigError(
+            "the mask splitter is told the car's heading (model.context=told), and a real drone "
+            "cannot see it: give goal.heading_deg (the compass heading of the car's nose, as the "
+            "drone's yaw reads it), or fly a splitter trained with model.context=none."
+        )
+    return nose
+
+
 def build_session(cfg: Mapping[str, Any]) -> Session:
     """``cfg`` is the resolved job config as a plain dict."""
     backend = build_backend(cfg)
@@ -130,6 +145,7 @@ def build_session(cfg: Mapping[str, Any]) -> Session:
     perception = build_perception(cfg["perception"], intr) if is_teacher else None
     goal_cfg = cfg.get("goal") or {}
     goal_file = goal_cfg.get("file")
+    nose = _told_nose(perception, goal_cfg, backend.clock != "sim")
     heading = None
     if goal_file:
         goal, source = load_goal(Path(goal_file), intr), str(goal_file)
@@ -144,6 +160,8 @@ def build_session(cfg: Mapping[str, Any]) -> Session:
             view, source = _twin_goal(cfg, cap, gimbal), "captured in the twin"
         goal, heading = view.points, goal_heading(view.points, intr, view.yaw, gimbal)
     heading = flight_heading(heading, configured_heading(goal_cfg), cfg, backend.clock != "sim")
+    if nose is not None:  # the goal was seen in the twin (its car); the flights see this one
+        perception.set_heading(nose)
     altitude = float(cfg["drone"]["altitude"])
     controller = build_controller(
         cfg["controller"], perception, intr, goal, altitude, gimbal, heading

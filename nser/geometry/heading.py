@@ -80,6 +80,28 @@ def heading_shift(
     return int(np.argmin(gaps))
 
 
+def image_heading(
+    uv: ArrayLike, intr: Intrinsics, yaw: float, pitch_down: float, heading: float
+) -> np.ndarray | None:
+    """The unit image direction (du, dv) in which the ground heading ``heading`` (rad) runs at
+    pixel ``uv`` of an ideal pinhole: where the car's nose points on screen, at the car. The
+    pixel's ray is cast onto the ground, stepped along the heading and projected back; ``None``
+    when the ray misses the ground or the step projects onto the same pixel."""
+    g = ground_offsets(uv, intr, yaw, pitch_down)[0]
+    if not np.isfinite(g).all():
+        return None
+    rot = camera_rotation(float(yaw), float(pitch_down))
+    step = 0.01 * max(1.0, float(np.hypot(*g)))  # metres per metre of camera height
+    ends = np.array([[g[0], g[1], -1.0], [g[0], g[1], -1.0]])
+    ends[1, :2] += step * np.array([math.cos(heading), math.sin(heading)])
+    px = intr.project(ends @ rot)  # world offsets → camera frame (rot is world-from-camera)
+    d = px[1] - px[0]
+    n = float(np.hypot(*d))
+    if not np.isfinite(n) or n < 1e-9:
+        return None
+    return d / n
+
+
 def heading_input(yaw: np.ndarray | float, car_heading: np.ndarray | float) -> np.ndarray:
     """The heading a student is told: (cos, sin) of the drone's yaw relative to the car's nose,
     float32 (..., 2). At the goal, behind the car, the angle is 0; in front of it, facing the

@@ -25,7 +25,7 @@ from nser.data.splitter_data import INPUT_MODES, ROI_ALIGNS
 
 CHANNELS = (32, 64, 128, 256)
 LOSS_TERMS = ("bce_front", "bce_back", "partition", "overlap", "coverage", "direction")
-CONTEXTS = ("none", "global")
+CONTEXTS = ("none", "global", "told")
 
 
 class DoubleConv(nn.Sequential):
@@ -71,20 +71,29 @@ class MaskSplitter(nn.Module):
         self.dec2 = DoubleConv(2 * c2, c2)
         self.up3 = nn.ConvTranspose2d(c2, c1, 2, stride=2)
         self.dec3 = DoubleConv(2 * c1, c1)
+        if context in ("global", "told"):
+            self.ctx_fuse = nn.Conv2d(c4 + 1, c4, 1)
         if context == "global":
             # the whole car's features (mean over the mask, max over the crop) → a global code
             self.ctx = nn.Sequential(nn.Linear(2 * c4, c4), nn.ReLU(inplace=True))
             self.ctx_bias = nn.Linear(c4, c4)
             self.direction_weights = nn.Linear(c4, c4)
-            self.ctx_fuse = nn.Conv2d(c4 + 1, c4, 1)
-        self.head = nn.Conv2d(c1 + (context == "global"), 2, 1)
+        self.head = nn.Conv2d(c1 + (context != "none"), 2, 1)
 
-    def forward(self, x: Tensor) -> Tensor:
-        """B×4×H×W → B×2×H×W logits (front, back)."""
-        return self.forward_with_direction(x)[0]
+    def forward(self, x: Tensor, direction: Tensor | None = None) -> Tensor:
+        """B×4×H×W → B×2×H×W logits (front, back); ``direction`` as in
+        :meth:`forward_with_direction`."""
+        return self.forward_with_direction(x, direction)[0]
 
-    def forward_with_direction(self, x: Tensor) -> tuple[Tensor, Tensor | None]:
+    def forward_with_direction(
+        self, x: Tensor, direction: Tensor | None = None
+    ) -> tuple[Tensor, Tensor | None]:
         """The logits and, with ``context="global"``, the predicted front direction (B×2).
+
+        With ``context="told"`` the direction is given instead (B×2): where the car's nose points
+        in the input's pixels, which the drone's yaw, the gimbal's tilt and the car's heading
+        on the ground fix (:func:`nser.geometry.heading.image_heading`). The net then has only
+        to place the boundary across the car, not to tell its front from its back.
 
         The direction is the image-plane vector from the back part's centroid to the front's, in
         the crop's [-1, 1] coordinates (unnormalised): a weighted sum of each bottleneck feature's
@@ -104,8 +113,18 @@ class MaskSplitter(nn.Module):
         x2 = self.down1(F.max_pool2d(x1, 2))
         x3 = self.down2(F.max_pool2d(x2, 2))
         x4 = self.down3(F.max_pool2d(x3, 2))
-        direction = prior = None
-        if self.context == "global":
+        given, direction, prior = direction, None, None
+        if self.context == "told":
+            if given is None or tuple(given.shape) != (x.shape[0], 2):
+                raise ValueError(
+                    "a splitter told the heading (model.context=told) needs the car's image "
+                    f"direction, B×2; got {None if given is None else tuple(given.shape)}"
+                )
+            # pixel directions → the crop's [-1, 1] coordinates, where x and y scale by w/2, h/2
+            d = given.to(x.dtype) * given.new_tensor([w / 2.0, h / 2.0]).to(x.dtype)
+            prior = direction_prior(mask, d, h, w)
+            x4 = self.ctx_fuse(torch.cat([x4, F.adaptive_avg_pool2d(prior, x4.shape[-2:])], 1))
+        elif self.context == "global":
             m4 = F.adaptive_avg_pool2d(mask, x4.shape[-2:])
             area = m4.sum((2, 3)).clamp_min(1e-6)
             car = (x4 * m4).sum((2, 3)) / area
@@ -305,7 +324,8 @@ class SplitterModule(L.LightningModule):
     """Trains :class:`MaskSplitter` with :class:`SplitterLoss` under a :class:`LossSchedule`.
 
     Batches are dicts from :class:`~nser.data.splitter_data.SplitterDataset`: ``image`` B×3×H×W
-    in [0, 1], ``mask`` B×1×H×W in {0, 1}, ``target`` B×2×H×W (front, back). ``input_mode``,
+    in [0, 1], ``mask`` B×1×H×W in {0, 1}, ``target`` B×2×H×W (front, back), and for a splitter
+    told the heading (``context="told"``) ``direction`` B×2, the car's nose on screen. ``input_mode``,
     ``roi_size``, ``roi_margin``, ``roi_align`` and ``full_size`` are stored with the weights so
     that inference (:class:`~nser.perception.splitter.SplitterPredictor`) prepares frames as
     training did.
@@ -358,13 +378,21 @@ class SplitterModule(L.LightningModule):
         # Lightning's model summary then shows input/output shapes and the FLOPs a frame
         side = (roi_size, roi_size) if input_mode == "roi" else tuple(full_size or (360, 640))
         self.example_input_array = (torch.zeros(1, 3, *side), torch.zeros(1, 1, *side))
+        if context == "told":
+            self.example_input_array += (torch.tensor([[1.0, 0.0]]),)
 
-    def forward(self, image: Tensor, mask: Tensor) -> Tensor:
-        return self.net(torch.cat([image, mask.to(image.dtype)], dim=1))
+    @property
+    def told(self) -> bool:
+        """Whether the net is told the car's image direction (``model.context=told``)."""
+        return self.net.context == "told"
+
+    def forward(self, image: Tensor, mask: Tensor, direction: Tensor | None = None) -> Tensor:
+        return self.net(torch.cat([image, mask.to(image.dtype)], dim=1), direction)
 
     def _terms(self, batch: Mapping[str, Tensor], weights: Mapping[str, float]):
         x = torch.cat([batch["image"], batch["mask"].to(batch["image"].dtype)], dim=1)
-        logits, direction = self.net.forward_with_direction(x)
+        given = batch.get("direction") if self.told else None
+        logits, direction = self.net.forward_with_direction(x, given)
         return logits, self.loss_fn(logits, batch["target"], batch["mask"], weights, direction)
 
     def training_step(self, batch: Mapping[str, Tensor], batch_idx: int) -> Tensor:

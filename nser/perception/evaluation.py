@@ -77,15 +77,26 @@ class SegmenterPredictor:
         self.segmenter, self.splitter, self.min_car_pixels = segmenter, splitter, min_car_pixels
         self.uses_view = uses_view
 
-    def __call__(self, rgb: np.ndarray, view: GroundView | None = None) -> Prediction | None:
+    takes_nose = True  # evaluate() gives each frame's NoseView (a splitter told the heading)
+
+    def __call__(
+        self, rgb: np.ndarray, view: GroundView | None = None, nose: Any = None
+    ) -> Prediction | None:
+        """``nose``: the frame's :class:`~nser.data.splitter_data.NoseView`, which a splitter
+        told the heading needs; without one it does not run (no parts, as below its gate)."""
         seg = self.segmenter(rgb, view=view) if view is not None else self.segmenter(rgb)
         if seg is None or not np.asarray(seg.mask).any():
             return None
         mask = np.asarray(seg.mask) > 0
         gate = max(4, int(round(self.min_car_pixels * pixel_scale(rgb.shape[1]) ** 2)))
         part = None
-        if self.splitter is not None and int(mask.sum()) >= gate:
-            part = self.splitter.predict(rgb, mask)
+        direction = None
+        if getattr(self.splitter, "told", False) and nose is not None:
+            direction = nose.direction(mask)
+        runs = not getattr(self.splitter, "told", False) or direction is not None
+        if self.splitter is not None and int(mask.sum()) >= gate and runs:
+            extra = () if direction is None else (direction,)
+            part = self.splitter.predict(rgb, mask, *extra)
         return Prediction(mask, float(seg.confidence), part, getattr(seg, "raw_mask", None))
 
 
@@ -340,10 +351,12 @@ def evaluate(
         rgb = read_rgb(t.image)
         min_px = max(1, int(round(scaled(min_gt_pixels, rgb.shape[1], 2))))
         view = t.view.ground() if t.view is not None else None
+        kw: dict[str, Any] = {}
         if view is not None and getattr(predictor, "uses_view", False):
-            pred = predictor(rgb, view=view)
-        else:
-            pred = predictor(rgb)
+            kw["view"] = view
+        if t.view is not None and getattr(predictor, "takes_nose", False):
+            kw["nose"] = t.view.nose()
+        pred = predictor(rgb, **kw)
         res = evaluate_frame(t, rgb, pred, min_px, keypoint_order)
         rows.append(res.row)
         if worst > 0 and not res.row["ignored"]:

@@ -49,18 +49,50 @@ class LearnedPerception:
         width: int,
         min_car_pixels: float = MIN_CAR_PIXELS,
         intr: Intrinsics | None = None,
+        camera: Intrinsics | None = None,
     ) -> None:
         """``intr``: the frames' camera, given where the segmenter weighs the car's size on the
         ground (``perception.footprint``): each frame's view is then this camera, the gimbal
-        of :meth:`set_gimbal` and the drone's height (``obs.pose["z"]``)."""
+        of :meth:`set_gimbal` and the drone's height (``obs.pose["z"]``). ``camera``: the
+        frames' camera where only a splitter told the heading needs it. A told splitter is
+        given the car's nose on screen from the frame's yaw, the gimbal and the car's heading
+        (:meth:`set_heading`); a frame where one is unknown finds no keypoints, so the drone
+        hovers."""
         self.segmenter, self.splitter = segmenter, splitter
         self.min_pixels = max(4, int(round(min_car_pixels * pixel_scale(width) ** 2)))
         self._prev: np.ndarray | None = None
         self.intr, self.pitch_down = intr, None
+        self.camera = camera or intr  # the frames' camera (a told splitter's nose direction)
+        self.nose: float | None = None
+        if getattr(splitter, "told", False) and self.camera is None:
+            raise ValueError("a splitter told the heading needs the frames' camera (camera=)")
+
+    @property
+    def told(self) -> bool:
+        """Whether the splitter is told the car's heading (``model.context=told``)."""
+        return bool(getattr(self.splitter, "told", False))
 
     def set_gimbal(self, gimbal_deg: float) -> None:
         """The gimbal's tilt below the horizon for the frames that follow."""
         self.pitch_down = math.radians(float(gimbal_deg))
+
+    def set_heading(self, nose: float | None) -> None:
+        """The car's nose heading on the ground (rad, the frames' yaw frame) a told splitter
+        splits by; ``None``: each observation's ``extra["car_heading"]`` (the twin's car)."""
+        self.nose = None if nose is None else float(nose)
+
+    def _nose(self, obs: Observation, mask: np.ndarray) -> np.ndarray | None:
+        """The car's nose on screen at ``mask`` for a told splitter; None where the frame's yaw,
+        the gimbal or the car's heading is unknown."""
+        yaw = (obs.pose or {}).get("yaw")
+        nose = self.nose if self.nose is not None else obs.extra.get("car_heading")
+        if yaw is None or nose is None or self.pitch_down is None:
+            return None
+        if not (math.isfinite(float(yaw)) and math.isfinite(float(nose))):
+            return None
+        from nser.data.splitter_data import NoseView
+
+        return NoseView(self.camera, float(yaw), self.pitch_down, float(nose)).direction(mask)
 
     def _view(self, obs: Observation) -> GroundView | None:
         z = (obs.pose or {}).get("z")
@@ -85,6 +117,7 @@ class LearnedPerception:
             intr.width,
             float(cfg.get("min_car_pixels", MIN_CAR_PIXELS)),
             intr if sized else None,
+            intr,
         )
 
     def reset(self) -> None:
@@ -111,7 +144,13 @@ class LearnedPerception:
         served = getattr(self.segmenter, "served", None)  # the tracking window's path
         if mask is None or int(mask.sum()) < self.min_pixels:
             return PerceptionResult(None, served=served)
-        part = self.splitter.predict(obs.rgb, mask)
+        extra = ()
+        if self.told:
+            nose = self._nose(obs, mask)
+            if nose is None:  # nothing places the nose: no keypoints, so the drone hovers
+                return PerceptionResult(None, confidence=confidence, served=served)
+            extra = (nose,)
+        part = self.splitter.predict(obs.rgb, mask, *extra)
         kp = keypoints_from_parts(part, prev=self._prev)
         if kp is None:
             return PerceptionResult(None, part, confidence=confidence, served=served)

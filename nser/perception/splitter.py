@@ -18,7 +18,13 @@ import numpy as np
 import torch
 
 from nser.core.errors import ConfigError, DataError, check_choice
-from nser.data.splitter_data import INPUT_MODES, paste_back, prepare_input, unwarp_roi
+from nser.data.splitter_data import (
+    INPUT_MODES,
+    input_direction,
+    paste_back,
+    prepare_input,
+    unwarp_roi,
+)
 from nser.geometry.obb import PART_BACK, PART_FRONT
 
 TRAIN_HINT = "train one with `python -m nser.train experiment=splitter_sim`"
@@ -80,6 +86,8 @@ class SplitterPredictor:
         self.module = module.to(self.device).eval()
         self.runtime, self.precision = "torch", "fp32"
         self._cpu = None  # a CpuNet when the runtime is onnx / openvino
+        # told the car's nose on screen (model.context=told): predict() needs its direction
+        self.told = str(hp.get("context", "none")) == "told"
 
     def set_runtime(
         self,
@@ -91,6 +99,12 @@ class SplitterPredictor:
         ``precision`` (``fp32``; ``bf16``: torch autocast or OpenVINO's hint). The CPU runtimes
         take one fixed input size, exported once per weights to the export cache: the ROI side,
         the training ``full_size``, or else ``frame_hw`` (the frames' size)."""
+        if self.told and runtime != "torch":
+            raise ConfigError(
+                f"perception.runtime={runtime}: the exported splitter takes the frame and mask "
+                "only, and this one is told the car's heading (model.context=told); use "
+                "perception.runtime=torch."
+            )
         from nser.deploy.runtime import check_runtime
 
         check_runtime(runtime, precision, "perception.")
@@ -127,10 +141,19 @@ class SplitterPredictor:
     def params(self) -> int:
         return sum(p.numel() for p in self.module.net.parameters())
 
-    def logits(self, rgb: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    def logits(
+        self, rgb: np.ndarray, mask: np.ndarray, direction: np.ndarray | None = None
+    ) -> np.ndarray:
         """Front/back logits H×W×2 (float32) at the frame's size; -inf where not computed
-        (outside the ROI box). ``mask`` must be non-empty."""
+        (outside the ROI box). ``mask`` must be non-empty; ``direction``: the car's nose on
+        screen (du, dv) in frame pixels, which a told splitter needs
+        (:meth:`nser.data.splitter_data.NoseView.direction`)."""
         h, w = mask.shape
+        if self.told and direction is None:
+            raise ValueError(
+                "this splitter is told the car's heading (model.context=told): give the car's "
+                "nose direction on screen (NoseView.direction of the frame)"
+            )
         x_rgb, x_mask, _, box = prepare_input(
             rgb,
             mask,
@@ -142,13 +165,17 @@ class SplitterPredictor:
         )
         image = torch.from_numpy(np.ascontiguousarray(x_rgb.transpose(2, 0, 1))).float() / 255.0
         m = torch.from_numpy(x_mask.astype(np.float32))[None]
+        given = None
+        if self.told:
+            d = input_direction(direction, box, (h, w), x_mask.shape[:2])
+            given = torch.from_numpy(d)[None].to(self.device)
         if self._cpu is not None and tuple(image.shape[1:]) == self._cpu_hw:
             out = self._cpu.run(torch.cat([image, m])[None].numpy())[0].transpose(1, 2, 0)
         else:
             from nser.core.precision import inference_autocast
 
             with torch.inference_mode(), inference_autocast(self.precision, str(self.device)):
-                out = self.module(image[None].to(self.device), m[None].to(self.device))
+                out = self.module(image[None].to(self.device), m[None].to(self.device), given)
             out = out[0].float().cpu().numpy().transpose(1, 2, 0)  # S×S×2
         if isinstance(box, np.ndarray):  # a principal-axis ROI; its border is a fill, not -inf:
             # bilinear sampling would mix -inf into the pixels next to it (NaN)
@@ -161,9 +188,12 @@ class SplitterPredictor:
             out = cv2.resize(out, (w, h), interpolation=cv2.INTER_LINEAR)
         return out
 
-    def predict(self, rgb: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    def predict(
+        self, rgb: np.ndarray, mask: np.ndarray, direction: np.ndarray | None = None
+    ) -> np.ndarray:
         """Part map uint8 H×W (0 / 1 front / 2 back) of an RGB uint8 H×W×3 frame and its car
-        mask (bool or 0/255 H×W); an empty mask gives an all-background map."""
+        mask (bool or 0/255 H×W); an empty mask gives an all-background map. ``direction`` as
+        in :meth:`logits`."""
         rgb = np.asarray(rgb)
         m = np.asarray(mask) > 0
         if rgb.ndim != 3 or rgb.shape[2] != 3 or rgb.shape[:2] != m.shape:
@@ -174,7 +204,7 @@ class SplitterPredictor:
         parts = np.zeros(m.shape, np.uint8)
         if not m.any():
             return parts
-        lg = self.logits(rgb, m)
+        lg = self.logits(rgb, m, direction)
         front = lg[..., 0] >= lg[..., 1]
         parts[m & front] = PART_FRONT
         parts[m & ~front] = PART_BACK

@@ -31,18 +31,26 @@ def val_runs(root: str | Path) -> list[Path]:
     return [Path(p).parent for p in doc["val"]]
 
 
-def held_out_frames(runs: list[Path], max_frames: int, min_pixels: int = 60):
-    """(rgb, gt part map) of frames with a visible car from val runs, evenly subsampled."""
+def held_out_frames(runs: list[Path], max_frames: int, min_pixels: int = 60, told: bool = False):
+    """(rgb, gt part map, nose direction) of frames with a visible car from val runs, evenly
+    subsampled. The direction (the car's nose on screen at the mask, for a splitter told the
+    heading) is None unless ``told``; a told frame whose direction cannot be placed is left out."""
+    from nser.data.splitter_data import nose_views
+
     items = []
     for run in runs:
+        views = nose_views(run) if told else {}
         for img in sorted((run / "images").glob("*.*")):
-            items.append((img, run / "parts" / f"{img.stem}.png"))
+            items.append((img, run / "parts" / f"{img.stem}.png", views.get(img.stem)))
     step = max(1, len(items) // max(1, max_frames))
-    for img, part in items[::step][:max_frames]:
+    for img, part, view in items[::step][:max_frames]:
         p = cv2.imread(str(part), cv2.IMREAD_UNCHANGED)
         if p is None or int((p > 0).sum()) < min_pixels:
             continue
-        yield cv2.cvtColor(cv2.imread(str(img)), cv2.COLOR_BGR2RGB), p
+        direction = None if view is None else view.direction(p > 0)
+        if told and direction is None:
+            continue
+        yield cv2.cvtColor(cv2.imread(str(img)), cv2.COLOR_BGR2RGB), p, direction
 
 
 def held_out_truths(runs: list[Path], max_frames: int, min_pixels: int = 60) -> list:
@@ -173,8 +181,8 @@ def evaluate_splitter(
 
     sp = SplitterPredictor(checkpoint, mode=mode)
     front, back = [], []
-    for rgb, part in held_out_frames(val_runs(root), max_frames):
-        pred = sp.predict(rgb, part > 0)
+    for rgb, part, nose in held_out_frames(val_runs(root), max_frames, told=sp.told):
+        pred = sp.predict(rgb, part > 0, nose)
         front.append(mask_iou(pred == PART_FRONT, part == PART_FRONT))
         back.append(mask_iou(pred == PART_BACK, part == PART_BACK))
     if not front:
@@ -209,6 +217,7 @@ def train_splitter_task(c: dict, out: Path) -> dict[str, Any]:
         roi_margin=m["roi_margin"],
         full_size=m["full_size"],
         roi_align=m.get("roi_align", "box"),
+        told=m.get("context", "none") == "told",
         batch_size=d["batch_size"],
         num_workers=d["num_workers"],
         augment=d["augment"],

@@ -23,8 +23,8 @@ sets = {a.split("=", 1)[0]: a.split("=", 1)[1].split(",") for a in sys.argv[3:]}
 out = {}
 for name, runs in sets.items():
     f, b, kp = [], [], []
-    for rgb, part in held_out_frames([Path(r) for r in runs], 300):
-        pred = sp.predict(rgb, part > 0)
+    for rgb, part, nose in held_out_frames([Path(r) for r in runs], 300, told=sp.told):
+        pred = sp.predict(rgb, part > 0, nose)
         f.append(mask_iou(pred == PART_FRONT, part == PART_FRONT))
         b.append(mask_iou(pred == PART_BACK, part == PART_BACK))
         want, got = keypoints_from_parts(part), keypoints_from_parts(pred)
