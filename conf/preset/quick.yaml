@@ -22,12 +22,12 @@ benchmark:
   trials: 3
   warmup: 1
   frames: 3
-  # the paper's Table 4 rows, their bf16 forms (the report's speed-ups) and the fastest form of each
+  # the paper's Table 4 rows, the bf16 pair of the report's speed-up and the fastest form of each
   # fast path on a 2-core CPU; `python -m nser.benchmark` times every one (conf/benchmark/latency.yaml)
   evaluators: [teacher_full, teacher_roi, teacher_oracle, student, student_fast,
-               teacher_full_bf16, teacher_roi_bf16, student_bf16, student_fast_bf16,
+               teacher_full_bf16, student_bf16,
                teacher_roi_window, teacher_roi_window_openvino_bf16, student_openvino_int8,
                student_fast_openvino]
   throughput:
-    flights: 2
+    flights: 1
     timeout_s: 15

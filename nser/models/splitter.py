@@ -26,6 +26,7 @@ from nser.data.splitter_data import INPUT_MODES, ROI_ALIGNS
 CHANNELS = (32, 64, 128, 256)
 LOSS_TERMS = ("bce_front", "bce_back", "partition", "overlap", "coverage", "direction")
 CONTEXTS = ("none", "global", "told")
+TOLD_PRIOR_GAIN = 8.0  # initial logit per unit of the told prior (crop coordinates in [-1, 1])
 
 
 class DoubleConv(nn.Sequential):
@@ -79,6 +80,14 @@ class MaskSplitter(nn.Module):
             self.ctx_bias = nn.Linear(c4, c4)
             self.direction_weights = nn.Linear(c4, c4)
         self.head = nn.Conv2d(c1 + (context != "none"), 2, 1)
+        if context == "told":
+            # start from the straight split across the mask's centroid, square to the told
+            # nose (front where the prior is positive): training then moves the boundary
+            # rather than having to find the prior among the features first
+            with torch.no_grad():
+                self.head.weight[:, -1] = torch.tensor([TOLD_PRIOR_GAIN, -TOLD_PRIOR_GAIN])[
+                    :, None, None
+                ]
 
     def forward(self, x: Tensor, direction: Tensor | None = None) -> Tensor:
         """B×4×H×W → B×2×H×W logits (front, back); ``direction`` as in
