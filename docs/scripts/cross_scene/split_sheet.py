@@ -4,7 +4,8 @@
 
 RUN is a run folder with images and part maps, FRAMES a comma list of frame indices. Rows: the
 frame (cropped round the car, 2×), the true part map, then one row per splitter (red front,
-blue back), each labelled with its NAME.
+blue back), each labelled with its NAME. A splitter told the heading (model.context=told) is told
+each frame's nose from the run's table.
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ import cv2
 import numpy as np
 
 from nser.core.io import atomic_write_bytes
+from nser.data.splitter_data import nose_views
 from nser.geometry.obb import PART_BACK, PART_FRONT
 from nser.perception.splitter import SplitterPredictor
 
@@ -54,11 +56,14 @@ rows = [
     [label(crop(b, c), f"frame {i}") for (b, _, c), i in zip(shots, frames, strict=True)],
     [label(crop(colour(t), c), "truth") for _, t, c in shots],
 ]
+views = nose_views(run)
 for name, ckpt in models:
     sp = SplitterPredictor(ckpt)
-    rows.append(
-        [label(crop(colour(sp.predict(b[..., ::-1].copy(), t > 0)), c), name) for b, t, c in shots]
-    )
+    tiles = []
+    for (b, t, c), i in zip(shots, frames, strict=True):
+        nose = (views[f"{i:06d}"].direction(t > 0),) if sp.told else ()
+        tiles.append(label(crop(colour(sp.predict(b[..., ::-1].copy(), t > 0, *nose)), c), name))
+    rows.append(tiles)
 sheet = np.concatenate([np.concatenate(r, 1) for r in rows], 0)
 ok, buf = cv2.imencode(".jpg", sheet, [cv2.IMWRITE_JPEG_QUALITY, 90])
 atomic_write_bytes(out, buf.tobytes())
