@@ -20,6 +20,7 @@ import json
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import cv2
 import numpy as np
@@ -30,6 +31,9 @@ from nser.data.ingest import IMAGE_SUFFIXES, image_files
 from nser.geometry.camera import Intrinsics
 from nser.geometry.footprint import GroundView
 from nser.geometry.split import split_by_front_point
+
+if TYPE_CHECKING:
+    from nser.data.splitter_data import NoseView
 
 FORMATS = ("auto", "run", "yolo", "coco", "boxes")
 BOXES_CSV = "boxes.csv"  # plain boxes inside a run folder (imported box labels)
@@ -53,7 +57,7 @@ class View:
             return None
         return GroundView(self.intr, self.pitch_down, self.height)
 
-    def nose(self):
+    def nose(self) -> NoseView | None:
         """What places the car's nose on screen for a splitter told the heading
         (:class:`~nser.data.splitter_data.NoseView`), where the run recorded the car's heading."""
         if self.car_heading is None:
@@ -476,8 +480,9 @@ def run_views(run: Path, meta: dict) -> dict[str, View]:
         else np.full(len(table), float(meta.get("gimbal_deg", np.nan)))
     )
     z_col = next((k for k in HEIGHT_COLUMNS if k in table.columns), None)
-    heights = table[z_col].to_numpy(float) if z_col else np.full(len(table), np.nan)
-    cars = table["car_yaw"].to_numpy(float) if "car_yaw" in table.columns else heights * np.nan
+    nan = np.full(len(table), np.nan)
+    heights = table[z_col].to_numpy(float) if z_col else nan
+    cars = table["car_yaw"].to_numpy(float) if "car_yaw" in table.columns else nan
     views = {}
     frames = table["frame"].astype(int)
     for i, yaw, g, z, car in zip(

@@ -368,6 +368,7 @@ def nose_views(run: Path) -> dict[str, NoseView]:
     """Each frame's :class:`NoseView` from a run's table (``drone_yaw``, ``gimbal_deg``,
     ``car_yaw``) and its ``meta.json`` intrinsics; a run without them is a DataError naming what
     is missing."""
+    from nser.data.ground_truth import run_views
     from nser.data.runs import read_table
 
     meta_path = run / "meta.json"
@@ -386,14 +387,8 @@ def nose_views(run: Path) -> dict[str, NoseView]:
             "(model.context=told) needs each frame's drone yaw, gimbal tilt and car heading. "
             "Train it on twin runs (python -m nser.generate), or use model.context=none."
         )
-    intr = Intrinsics.from_dict(meta["intrinsics"])
-    views = {}
-    for f, yaw, gimbal, car in zip(*(df[c] for c in ("frame", *VIEW_COLUMNS)), strict=True):
-        if np.isfinite([yaw, gimbal, car]).all():
-            views[f"{int(f):06d}"] = NoseView(
-                intr, float(yaw), math.radians(float(gimbal)), float(car)
-            )
-    return views
+    views = run_views(run, meta)  # the frames' cameras, as the perception evaluation reads them
+    return {name: v.nose() for name, v in views.items() if v.car_heading is not None}
 
 
 def index_frames(

@@ -90,13 +90,13 @@ class SegmenterPredictor:
         mask = np.asarray(seg.mask) > 0
         gate = max(4, int(round(self.min_car_pixels * pixel_scale(rgb.shape[1]) ** 2)))
         part = None
-        direction = None
-        if getattr(self.splitter, "told", False) and nose is not None:
-            direction = nose.direction(mask)
-        runs = not getattr(self.splitter, "told", False) or direction is not None
-        if self.splitter is not None and int(mask.sum()) >= gate and runs:
-            extra = () if direction is None else (direction,)
-            part = self.splitter.predict(rgb, mask, *extra)
+        if self.splitter is not None and int(mask.sum()) >= gate:
+            extra = ()
+            if getattr(self.splitter, "told", False):
+                direction = None if nose is None else nose.direction(mask)
+                extra = None if direction is None else (direction,)
+            if extra is not None:
+                part = self.splitter.predict(rgb, mask, *extra)
         return Prediction(mask, float(seg.confidence), part, getattr(seg, "raw_mask", None))
 
 
