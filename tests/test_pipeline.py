@@ -49,6 +49,24 @@ def test_stage_hash_is_a_hash_of_the_composed_configuration():
     assert stages.resolved_config("evaluate", ["eval.no_such_key=1"]) is None
 
 
+@pytest.mark.slow
+def test_stage_hash_covers_only_the_nodes_the_job_reads():
+    """A preset is global: ``preset=quick`` gives every job every other job's nodes. An edit to
+    another job's part (the benchmark's list) must not re-run a training; one to its own must."""
+    yolo = ["preset=quick", "experiment=yolo_sim", "data.root=/d"]
+    base = stages.stage_hash("train", yolo)
+    assert stages.stage_hash("train", [*yolo, "benchmark.trials=9"]) == base
+    assert stages.stage_hash("train", [*yolo, "yolo.epochs=9"]) != base
+    assert stages.stage_hash("train", [*yolo[1:], "preset=paper"]) != base
+    assert {"yolo", "data", "trainer"} <= stages.own_keys("train", yolo)
+    assert "benchmark" not in stages.own_keys("train", yolo)
+    # DAgger runs generate and label with its overrides: their preset nodes are its own
+    dagger = stages.stage_hash("dagger", ["preset=quick"])
+    assert stages.stage_hash("dagger", ["preset=quick", "benchmark.trials=9"]) == dagger
+    assert stages.stage_hash("dagger", ["preset=quick", "generate.frames_per_run=9"]) != dagger
+    assert stages.stage_hash("dagger", ["preset=quick", "label.name=x"]) != dagger
+
+
 def _pipeline(out, *extra):
     r = run_job(
         "pipeline", "pipeline.stages=[eval_teacher_oracle]", SMALL, *extra, f"hydra.run.dir={out}"

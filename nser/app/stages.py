@@ -259,16 +259,20 @@ def unavailable(names: Sequence[str]) -> dict[str, str]:
     return out
 
 
-def resolved_config(job: str, args: Sequence[str]) -> dict[str, Any] | None:
-    """The job's configuration as Hydra composes it from ``conf/`` and ``args`` (without the
-    ``hydra`` node), or None when it does not compose (the job itself then reports why).
+# jobs that pass their overrides on to other jobs (``nser.dagger`` runs generate, label and
+# train): their hash also covers the nodes of those jobs that a preset sets
+FORWARDS_TO: dict[str, tuple[str, ...]] = {"dagger": ("generate", "label")}
+
+
+def _compose(job: str, args: Sequence[str]) -> Any:
+    """The job's configuration as Hydra composes it from ``conf/`` and ``args`` (a DictConfig,
+    without the ``hydra`` node; unresolved).
 
     Works inside a running Hydra app (the pipeline is one): Hydra's global state is set aside
     for the compose and put back after it."""
     from hydra import compose, initialize_config_dir
     from hydra.core.global_hydra import GlobalHydra
     from hydra.core.hydra_config import HydraConfig
-    from omegaconf import OmegaConf
 
     from nser.app.job import CONF_DIR
 
@@ -278,21 +282,59 @@ def resolved_config(job: str, args: Sequence[str]) -> dict[str, Any] | None:
     gh.clear()
     try:
         with initialize_config_dir(str(Path(CONF_DIR).resolve()), version_base="1.3"):
-            cfg = compose(config_name=job, overrides=list(args))
-        return OmegaConf.to_container(cfg, resolve=True)
-    except Exception as exc:  # noqa: BLE001 - any composition error is the job's to report
-        log.warning("nser.%s %s does not compose (%s); hashing its overrides", job, args, exc)
-        return None
+            return compose(config_name=job, overrides=list(args))
     finally:
         GlobalHydra.instance().hydra = saved_hydra
         HydraConfig.instance().cfg = saved
 
 
+def resolved_config(job: str, args: Sequence[str]) -> dict[str, Any] | None:
+    """The job's configuration as Hydra composes it from ``conf/`` and ``args`` (resolved,
+    without the ``hydra`` node), or None when it does not compose (the job itself then reports
+    why)."""
+    from omegaconf import OmegaConf
+
+    try:
+        return OmegaConf.to_container(_compose(job, args), resolve=True)
+    except Exception as exc:  # noqa: BLE001 - any composition error is the job's to report
+        log.warning("nser.%s %s does not compose (%s); hashing its overrides", job, args, exc)
+        return None
+
+
+def own_keys(job: str, args: Sequence[str]) -> set[str] | None:
+    """The top-level nodes of the job's own configuration: those it has under the neutral
+    ``preset=default``, plus those of the jobs it forwards its overrides to (``FORWARDS_TO``).
+
+    A preset is global (``@package _global_``): ``preset=quick`` gives every job the nodes of
+    every other job (``benchmark``, ``eval``, ...), which the job never reads. Left in the hash,
+    an edit to the preset's benchmark list would re-run every stage. None when the job does not
+    compose. Only the overrides that choose a group or set a top-level value (``experiment=``,
+    ``sim=``, ``seed=``) enter: a dotted one sets a node, it does not make one the job's."""
+    neutral = []
+    for a in args:
+        key = a.split("=", 1)[0].lstrip("+~")
+        if "=" in a and "." not in key:
+            neutral.append("preset=default" if key == "preset" else a)
+    try:
+        keys = set(_compose(job, neutral).keys())
+        for other in FORWARDS_TO.get(job, ()):
+            keys |= set(_compose(other, ["preset=default"]).keys())
+    except Exception:  # noqa: BLE001 - resolved_config reports it
+        return None
+    return {str(k) for k in keys}
+
+
 def stage_hash(job: str, args: Sequence[str]) -> str:
-    """A hash of what the stage will run: its job and its composed configuration (so an edited
-    config file changes it too), or its overrides when the configuration does not compose."""
+    """A hash of what the stage will run: its job and the nodes of its composed configuration
+    that the job reads (:func:`own_keys`; so an edited config file changes it too, an edit to
+    another job's part of a preset does not), or its overrides when the configuration does not
+    compose."""
     cfg = resolved_config(job, args)
-    doc = {"job": job, "config": cfg} if cfg is not None else {"job": job, "args": list(args)}
+    if cfg is None:
+        doc: dict[str, Any] = {"job": job, "args": list(args)}
+    else:
+        keys = own_keys(job, args)
+        doc = {"job": job, "config": cfg if keys is None else {k: cfg[k] for k in cfg if k in keys}}
     text = json.dumps(doc, sort_keys=True, default=str)
     return hashlib.sha256(text.encode()).hexdigest()[:10]
 

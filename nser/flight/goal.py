@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import logging
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -14,16 +13,16 @@ from nser.core.io import read_json, write_json
 from nser.geometry.camera import Intrinsics
 from nser.geometry.footprint import ground_area
 
-log = logging.getLogger(__name__)
-
 
 @dataclass(frozen=True)
 class GoalView:
     """Goal keypoints (4, 2) and the drone's yaw (rad, the backend's frame) when they were seen;
-    the yaw is NaN where the backend reports none."""
+    the yaw is NaN where the backend reports none. ``area_m2``: the ground the car's mask covers
+    there (the reference of ``perception.footprint.area_m2``), where the perception gives parts."""
 
     points: np.ndarray
     yaw: float
+    area_m2: float | None = None
 
 
 def capture_goal_view(backend, perception, gimbal_deg: float) -> GoalView:
@@ -40,11 +39,11 @@ def capture_goal_view(backend, perception, gimbal_deg: float) -> GoalView:
             "the car is not visible from the goal pose, so no goal features could be captured; check sim.goal and the perception checkpoints."
         )
     z = (obs.pose or {}).get("z")
+    area = None
     if res.part is not None and z is not None:  # the reference of perception.footprint
         area = ground_area(res.part > 0, backend.intr, math.radians(gimbal_deg), float(z))
-        log.info("goal view: the car covers %.4f m² of ground (perception.footprint.area_m2)", area)
     yaw = float((obs.pose or {}).get("yaw", math.nan))
-    return GoalView(np.asarray(res.keypoints, float), yaw)
+    return GoalView(np.asarray(res.keypoints, float), yaw, area)
 
 
 def capture_goal(backend, perception, gimbal_deg: float) -> np.ndarray:

@@ -159,6 +159,13 @@ def build_session(cfg: Mapping[str, Any]) -> Session:
         else:
             view, source = _twin_goal(cfg, cap, gimbal), "captured in the twin"
         goal, heading = view.points, goal_heading(view.points, intr, view.yaw, gimbal)
+        if (
+            view.area_m2 is not None
+        ):  # a flight's one goal (a randomised scene's label job has many)
+            log.info(
+                "goal view: the car covers %.4f m² of ground (perception.footprint.area_m2)",
+                view.area_m2,
+            )
     heading = flight_heading(heading, configured_heading(goal_cfg), cfg, backend.clock != "sim")
     if nose is not None:  # the goal was seen in the twin (its car); the flights see this one
         perception.set_heading(nose)

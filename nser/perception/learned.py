@@ -49,23 +49,21 @@ class LearnedPerception:
         width: int,
         min_car_pixels: float = MIN_CAR_PIXELS,
         intr: Intrinsics | None = None,
-        camera: Intrinsics | None = None,
+        sized: bool = True,
     ) -> None:
-        """``intr``: the frames' camera, given where the segmenter weighs the car's size on the
-        ground (``perception.footprint``): each frame's view is then this camera, the gimbal
-        of :meth:`set_gimbal` and the drone's height (``obs.pose["z"]``). ``camera``: the
-        frames' camera where only a splitter told the heading needs it. A told splitter is
-        given the car's nose on screen from the frame's yaw, the gimbal and the car's heading
-        (:meth:`set_heading`); a frame where one is unknown finds no keypoints, so the drone
-        hovers."""
+        """``intr``: the frames' camera. With it and ``sized``, the segmenter weighs the car's
+        size on the ground (``perception.footprint``): each frame's view is this camera, the
+        gimbal of :meth:`set_gimbal` and the drone's height (``obs.pose["z"]``). A told splitter
+        needs it too: it is given the car's nose on screen from the frame's yaw, the gimbal and
+        the car's heading (:meth:`set_heading`); a frame where one is unknown finds no
+        keypoints, so the drone hovers."""
         self.segmenter, self.splitter = segmenter, splitter
         self.min_pixels = max(4, int(round(min_car_pixels * pixel_scale(width) ** 2)))
         self._prev: np.ndarray | None = None
-        self.intr, self.pitch_down = intr, None
-        self.camera = camera or intr  # the frames' camera (a told splitter's nose direction)
+        self.intr, self.sized, self.pitch_down = intr, bool(sized), None
         self.nose: float | None = None
-        if getattr(splitter, "told", False) and self.camera is None:
-            raise ValueError("a splitter told the heading needs the frames' camera (camera=)")
+        if getattr(splitter, "told", False) and intr is None:
+            raise ValueError("a splitter told the heading needs the frames' camera (intr=)")
 
     @property
     def told(self) -> bool:
@@ -92,11 +90,13 @@ class LearnedPerception:
             return None
         from nser.data.splitter_data import NoseView
 
-        return NoseView(self.camera, float(yaw), self.pitch_down, float(nose)).direction(mask)
+        return NoseView(self.intr, float(yaw), self.pitch_down, float(nose)).direction(mask)
 
     def _view(self, obs: Observation) -> GroundView | None:
         z = (obs.pose or {}).get("z")
-        if self.intr is None or self.pitch_down is None or z is None or not float(z) > 0:
+        if not self.sized or self.intr is None or self.pitch_down is None:
+            return None
+        if z is None or not float(z) > 0:
             return None
         return GroundView(self.intr, self.pitch_down, float(z))
 
@@ -116,8 +116,8 @@ class LearnedPerception:
             sp,
             intr.width,
             float(cfg.get("min_car_pixels", MIN_CAR_PIXELS)),
-            intr if sized else None,
             intr,
+            sized=sized,
         )
 
     def reset(self) -> None:
