@@ -9,7 +9,14 @@ import pytest
 
 from nser.data.ground_truth import Truth
 from nser.geometry.obb import PART_BACK, PART_FRONT
-from nser.perception.evaluation import Prediction, evaluate_frame, part_ious, summarise
+from nser.perception.evaluation import (
+    Prediction,
+    evaluate_frame,
+    jitter_mask,
+    nearest_parts,
+    part_ious,
+    summarise,
+)
 
 H, W = 64, 96
 
@@ -74,3 +81,21 @@ def test_no_part_iou_without_a_splitter(truth):
     s = summarise(rows, lambda w: 10.0)
     assert s["part_iou"] is None and s["part_frames"] == 0
     assert s["mask_iou"] == pytest.approx(0.5)
+
+
+def test_the_best_split_of_a_wrong_mask_follows_the_true_one():
+    part = _truth_parts()
+    car = part > 0
+    assert np.array_equal(nearest_parts(car, part), part)  # the true mask: the true parts
+    grown, shrunk = jitter_mask(car, 2, grow=True), jitter_mask(car, 2, grow=False)
+    assert grown.sum() > car.sum() > shrunk.sum() > 0 and (grown >= car).all()
+    assert np.array_equal(jitter_mask(car, 0, grow=True), car)
+    for m in (grown, shrunk):
+        best = nearest_parts(m, part)
+        assert np.array_equal(best > 0, m)  # a partition of the mask given
+        assert np.array_equal(best[m & car], part[m & car])  # the truth where both agree
+        # what the mask costs: the best split scores about the mask's own IoU, never above 1
+        assert 0.7 < part_ious(best, part)["part_iou"] < 1.0
+    only_front = np.where(part == PART_FRONT, PART_FRONT, 0).astype(np.uint8)
+    assert (nearest_parts(grown, only_front)[grown] == PART_FRONT).all()
+    assert not nearest_parts(np.zeros_like(car), part).any()

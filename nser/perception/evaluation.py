@@ -119,6 +119,34 @@ def part_ious(pred: np.ndarray, truth: np.ndarray) -> dict[str, float]:
     return {"iou_front": f, "iou_back": b, "part_iou": (f + b) / 2}
 
 
+def nearest_parts(mask: np.ndarray, parts: np.ndarray) -> np.ndarray:
+    """The part map of ``mask`` where each of its pixels takes the part (front or back) of the
+    nearest pixel of the true part map ``parts``: the best any split of a segmenter's mask can
+    score against the truth, so :func:`part_ious` of it is what the mask alone costs."""
+    mask = np.asarray(mask) > 0
+    out = np.zeros(mask.shape, np.uint8)
+    front, back = parts == PART_FRONT, parts == PART_BACK
+    if not mask.any() or not (front.any() or back.any()):
+        return out
+    if not (front.any() and back.any()):
+        out[mask] = PART_FRONT if front.any() else PART_BACK
+        return out
+    d_front = cv2.distanceTransform((~front).astype(np.uint8), cv2.DIST_L2, 3)
+    d_back = cv2.distanceTransform((~back).astype(np.uint8), cv2.DIST_L2, 3)
+    out[mask] = np.where(d_front[mask] <= d_back[mask], PART_FRONT, PART_BACK)
+    return out
+
+
+def jitter_mask(mask: np.ndarray, radius: int, grow: bool) -> np.ndarray:
+    """``mask`` grown (``grow``) or shrunk by ``radius`` pixels (an elliptical structuring
+    element): a segmenter's boundary error, made to order."""
+    m = (np.asarray(mask) > 0).astype(np.uint8)
+    if radius <= 0:
+        return m > 0
+    k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius + 1, 2 * radius + 1))
+    return (cv2.dilate(m, k) if grow else cv2.erode(m, k)) > 0
+
+
 def heading_keypoints(
     corners: np.ndarray, view: View, truth_kp: np.ndarray, frame_hw: tuple[int, int]
 ) -> np.ndarray | None:

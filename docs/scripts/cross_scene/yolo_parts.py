@@ -1,0 +1,131 @@
+"""Per-part IoU on YOLO's car masks, taken apart: what the mask costs, what the split costs.
+
+For each frame with a visible car in the run folders given, the YOLO segmenter of the
+``perception`` config (``perceval``'s composition, so its gate, refinement and size) finds the
+car mask; then the parts are scored against the true part map (mean of front and back IoU; a frame
+where YOLO finds nothing scores 0) under four splits of the mask:
+
+- ``told``:     the splitter checkpoint given (``model.context=told``), told the frame's nose;
+- ``straight``: the straight line across the mask's centroid, square to the told nose (the split a
+                told splitter's head starts from; no training);
+- ``true_split``: each mask pixel takes the part of the nearest true part pixel (the best any
+                splitter can do on this mask: the mask's own cost);
+- and the same ``told`` and ``straight`` splits of the true mask, for reference.
+
+A frame counts as detected at a gate when YOLO's most confident instance reaches it, so one pass at
+the lowest gate gives every gate at or above it (the instance kept is the most confident either way).
+
+python docs/scripts/cross_scene/yolo_parts.py YOLO.pt SPLITTER.ckpt OUT.json GATE[,GATE...] \
+    NAME=RUN[,RUN...] ... [perception.KEY=VALUE ...]
+"""
+
+import json
+import sys
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from nser.app.stages import resolved_config
+from nser.data.ground_truth import read_run
+from nser.data.splitter_data import nose_views
+from nser.geometry.camera import Intrinsics
+from nser.geometry.obb import PART_BACK, PART_FRONT
+from nser.perception.evaluation import nearest_parts, part_ious
+from nser.perception.learned import build_segmenter
+from nser.perception.splitter import SplitterPredictor
+from nser.perception.yolo import mask_iou
+
+
+def parts_iou(pred: np.ndarray, truth: np.ndarray) -> float:
+    """The mean of front and back IoU (nser.perception.evaluation.part_ious)."""
+    return part_ious(pred, truth)["part_iou"]
+
+
+def straight(mask: np.ndarray, direction: np.ndarray) -> np.ndarray:
+    """The mask split by the line across its centroid square to ``direction`` (du, dv)."""
+    v, u = np.nonzero(mask)
+    s = (u - u.mean()) * direction[0] + (v - v.mean()) * direction[1]
+    out = np.zeros(mask.shape, np.uint8)
+    out[v, u] = np.where(s > 0, PART_FRONT, PART_BACK)
+    return out
+
+
+def main() -> None:
+    yolo, ckpt, out_path, gates = sys.argv[1:5]
+    gates = sorted(float(g) for g in gates.split(","))
+    sets = {
+        a.split("=", 1)[0]: a.split("=", 1)[1].split(",")
+        for a in sys.argv[5:]
+        if "=" in a and not a.startswith("perception.")
+    }
+    extra = [a for a in sys.argv[5:] if a.startswith("perception.")]
+    p = resolved_config(
+        "perceval", [f"perception.yolo_weights={yolo}", f"perception.conf={gates[0]}", *extra]
+    )["perception"]
+    sp = SplitterPredictor(ckpt)
+    segmenters: dict = {}
+    out: dict = {"config": {"perception": p, "splitter": ckpt, "gates": gates}}
+    for name, runs in sets.items():
+        rows = []
+        for run in map(Path, runs):
+            intr = Intrinsics.from_dict(json.loads((run / "meta.json").read_text())["intrinsics"])
+            views = nose_views(run)
+            for t in read_run(run):
+                if t.part_path is None or t.name not in views:
+                    continue
+                truth = cv2.imread(str(t.part_path), cv2.IMREAD_UNCHANGED)
+                if truth is None or int((truth > 0).sum()) < 60:
+                    continue
+                rgb = cv2.cvtColor(cv2.imread(str(t.image)), cv2.COLOR_BGR2RGB)
+                key = rgb.shape[:2]
+                if key not in segmenters:
+                    segmenters[key] = build_segmenter(
+                        yolo, p, intr.scaled(rgb.shape[1] / intr.width)
+                    )
+                seg = segmenters[key](rgb)
+                nose, car = views[t.name], truth > 0
+                d_true = nose.direction(car)
+                row = {
+                    "frame": f"{run.name}/{t.name}",
+                    "confidence": 0.0 if seg is None else float(seg.confidence),
+                    "told_truemask": parts_iou(sp.predict(rgb, car, d_true), truth),
+                    "straight_truemask": parts_iou(straight(car, d_true), truth),
+                }
+                mask = None if seg is None else np.asarray(seg.mask) > 0
+                if mask is not None and mask.sum() >= 4 and nose.direction(mask) is not None:
+                    d = nose.direction(mask)
+                    row |= {
+                        "mask_iou": mask_iou(mask, car),
+                        "told": parts_iou(sp.predict(rgb, mask, d), truth),
+                        "straight": parts_iou(straight(mask, d), truth),
+                        "true_split": parts_iou(nearest_parts(mask, truth), truth),
+                    }
+                rows.append(row)
+        res = {"frames": len(rows)}
+        for g in gates:
+            det = [r["confidence"] >= g and "told" in r for r in rows]
+            res[f"gate_{g}"] = {
+                "detected": float(np.mean(det)),
+                **{
+                    k: float(np.mean([r[k] if d else 0.0 for r, d in zip(rows, det, strict=True)]))
+                    for k in ("mask_iou", "told", "straight", "true_split")
+                },
+                **{
+                    f"{k}_on_detected": float(
+                        np.mean([r[k] for r, d in zip(rows, det, strict=True) if d] or [np.nan])
+                    )
+                    for k in ("mask_iou", "told", "straight", "true_split")
+                },
+            }
+        res |= {
+            k: float(np.mean([r[k] for r in rows])) for k in ("told_truemask", "straight_truemask")
+        }
+        out[name] = res
+        out[f"{name}_frames"] = rows
+        print(name, json.dumps(res, indent=1))
+    Path(out_path).write_text(json.dumps(out, indent=1, default=str))
+
+
+if __name__ == "__main__":
+    main()
