@@ -159,9 +159,8 @@ def build_session(cfg: Mapping[str, Any]) -> Session:
         else:
             view, source = _twin_goal(cfg, cap, gimbal), "captured in the twin"
         goal, heading = view.points, goal_heading(view.points, intr, view.yaw, gimbal)
-        if (
-            view.area_m2 is not None
-        ):  # a flight's one goal (a randomised scene's label job has many)
+        # logged here, once a flight (a randomised scene's label job captures many goals)
+        if view.area_m2 is not None:
             log.info(
                 "goal view: the car covers %.4f m² of ground (perception.footprint.area_m2)",
                 view.area_m2,

@@ -13,6 +13,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from nser.core.io import atomic_write_text
 from nser.data.splitter_data import nose_views
 from nser.perception.evaluation import jitter_mask, nearest_parts, part_ious
 from nser.perception.splitter import SplitterPredictor
@@ -64,4 +65,4 @@ for name, runs in sets.items():
         for label, v in rows.items()
     }
     print(name, json.dumps(out[name], indent=1))
-Path(sys.argv[2]).write_text(json.dumps(out, indent=1))
+atomic_write_text(sys.argv[2], json.dumps(out, indent=1))

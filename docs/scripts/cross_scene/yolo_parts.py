@@ -27,6 +27,7 @@ import cv2
 import numpy as np
 
 from nser.app.stages import resolved_config
+from nser.core.io import atomic_write_text
 from nser.data.ground_truth import read_run
 from nser.data.splitter_data import nose_views
 from nser.geometry.camera import Intrinsics
@@ -93,8 +94,8 @@ def main() -> None:
                     "straight_truemask": parts_iou(straight(car, d_true), truth),
                 }
                 mask = None if seg is None else np.asarray(seg.mask) > 0
-                if mask is not None and mask.sum() >= 4 and nose.direction(mask) is not None:
-                    d = nose.direction(mask)
+                d = None if mask is None or mask.sum() < 4 else nose.direction(mask)
+                if d is not None:
                     row |= {
                         "mask_iou": mask_iou(mask, car),
                         "told": parts_iou(sp.predict(rgb, mask, d), truth),
@@ -124,7 +125,7 @@ def main() -> None:
         out[name] = res
         out[f"{name}_frames"] = rows
         print(name, json.dumps(res, indent=1))
-    Path(out_path).write_text(json.dumps(out, indent=1, default=str))
+    atomic_write_text(out_path, json.dumps(out, indent=1, default=str))
 
 
 if __name__ == "__main__":
