@@ -1,4 +1,4 @@
-# python -m nser.train experiment=<yolo_sim|splitter_sim|student_pretrain_sim|student_finetune_real>
+# python -m nser.train experiment=<yolo_sim|splitter_sim|refiner_sim|student_pretrain_sim|student_finetune_real>
 #   logger=csv|tensorboard|wandb|[csv,wandb]|none   trainer=cpu|auto|ddp|ddp_spawn_cpu
 #   callbacks=default|tqdm   debug=fast_dev_run|overfit|profiler   (docs/cli.md)
 #   hparams_search=student_optuna|splitter_optuna   -m (grid multirun) hydra/launcher=local_parallel|slurm

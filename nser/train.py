@@ -2,6 +2,7 @@
 
 - ``yolo_sim``: YOLO11n-seg through ultralytics on the twin's YOLO-seg export;
 - ``splitter_sim``: the mask splitter (LightningModule) on twin part maps (and annotated frames);
+- ``refiner_sim``: the mask refiner (LightningModule, not the paper's) on twin car masks;
 - ``student_pretrain_sim`` / ``student_finetune_real``: the student on teacher labels.
 
 Each writes its checkpoints and ``summary.json`` (metrics, paths) into the Hydra run folder;
@@ -22,7 +23,7 @@ from nser.core.resume import RESUME_FILE, check_folder, file_sha1, identify_file
 
 log = logging.getLogger(__name__)
 
-TASKS = ("yolo", "splitter", "student")
+TASKS = ("yolo", "splitter", "refiner", "student")
 
 
 # trainer keys that change how a training runs or reports, not what it learns: a resumed run may
@@ -76,6 +77,10 @@ def run(cfg: DictConfig, out: Path) -> dict:
         from nser.training.tasks import train_splitter_task
 
         return train_splitter_task(c, out)
+    if task == "refiner":
+        from nser.training.tasks import train_refiner_task
+
+        return train_refiner_task(c, out)
     from nser.training.tasks import train_student_task
 
     return train_student_task(c, out)

@@ -120,8 +120,29 @@ def test_splitter_experiment_trains_and_evaluates(tiny_data, tmp_path):
     assert json.loads((out / "summary.json").read_text())["epochs"] == 3
 
 
+def test_refiner_experiment_trains_and_evaluates(tiny_data, tmp_path):
+    out = tmp_path / "ref"
+    res = run_job(
+        "train",
+        "experiment=refiner_sim",
+        f"data.root={tiny_data}",
+        "trainer.max_epochs=1",
+        "model.roi_size=32",
+        "data.batch_size=4",
+        "data.num_workers=0",
+        "trainer.enable_progress_bar=false",
+        f"hydra.run.dir={out}",
+    )
+    assert res.returncode == 0, res.stderr[-3000:]
+    s = json.loads((out / "summary.json").read_text())
+    h = s["held_out"]
+    assert s["best_checkpoint"].endswith(".ckpt") and h["frames"] > 0
+    assert 0.0 < h["mask_iou_input"] < 1.0 and 0.0 <= h["mask_iou"] <= 1.0
+    assert s["objective"] == h["mask_iou"]
+
+
 def test_missing_dataset_is_a_clear_error(tmp_path):
-    for exp in ("yolo_sim", "splitter_sim"):
+    for exp in ("yolo_sim", "splitter_sim", "refiner_sim"):
         res = run_job(
             "train",
             f"experiment={exp}",

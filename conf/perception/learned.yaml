@@ -6,7 +6,11 @@ splitter_mode: null         # null = the checkpoint's (full | roi)
 mask_source: yolo           # yolo | truth (the twin's car mask, no YOLO: a flight that measures the splitter alone)
 imgsz: 320                  # YOLO inference size (as trained)
 conf: 0.75                  # confidence gate
-mask_refine: {radius: 3, eps: 1.0e-3}   # YOLO mask boundary: guided filter (radius 0: ultralytics' mask)
+mask_refine:                # YOLO's mask boundary
+  radius: 3                 # guided filter on the frame's colours (0: ultralytics' mask as it comes)
+  eps: 1.0e-3
+  checkpoint: null          # .ckpt from `python -m nser.train experiment=refiner_sim`: a learned
+                            #   refiner redraws the mask instead of the filter (not the paper's)
 device: cpu
 runtime: torch              # torch | onnx (onnxruntime) | openvino: YOLO and the splitter; the CPU
                             #   runtimes export each network once to the cache (pip install -e ".[openvino]")

@@ -202,6 +202,7 @@ RULES: dict[str, Rule] = {
     "perception.mask_source": Choice(("yolo", "truth")),
     "perception.mask_refine.radius": Int(0, 100),
     "perception.mask_refine.eps": Real(gt=0),
+    "perception.mask_refine.checkpoint": Rule("str", nullable=True),
     "perception.footprint.area_m2": Real(gt=0, hi=1000, nullable=True, what="m² of ground"),
     "perception.footprint.sigma": Real(gt=0, hi=10),
     # generate

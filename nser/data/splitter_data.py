@@ -604,6 +604,8 @@ class SplitterDataModule(L.LightningDataModule):
     """Train/val splitter data. ``val_sources`` None: the ``val`` runs of the dataset roots in
     ``train_sources`` (run folders named there directly are never reused for validation)."""
 
+    dataset_class: type[Dataset] = SplitterDataset  # what setup() builds from the sources
+
     def __init__(
         self,
         train_sources: str | Sequence[str],
@@ -651,7 +653,7 @@ class SplitterDataModule(L.LightningDataModule):
 
     def setup(self, stage: str | None = None) -> None:
         if stage in (None, "fit") and self.train_set is None:
-            self.train_set = SplitterDataset(
+            self.train_set = self.dataset_class(
                 self.train_sources, "train", augment=self.augment, **self.common
             )
             if len(self.train_set) == 0:
@@ -661,7 +663,7 @@ class SplitterDataModule(L.LightningDataModule):
                 )
         if stage in (None, "fit", "validate") and self.val_set is None:
             sources = self._val_sources()
-            self.val_set = SplitterDataset(sources, "val", augment=False, **self.common)
+            self.val_set = self.dataset_class(sources, "val", augment=False, **self.common)
             if len(self.val_set) == 0:
                 raise DataError(
                     f"no validation frames with a car mask and a part map in {sources} (runs "

@@ -184,7 +184,7 @@ def build_segmenter(weights: str | None, cfg: Mapping[str, Any], intr: Intrinsic
         "device": str(cfg.get("device", "cpu")),
         "runtime": str(cfg.get("runtime", "torch")),
         "precision": str(cfg.get("precision", "fp32")),
-        **refine_kwargs(cfg.get("mask_refine")),
+        **refine_kwargs(cfg.get("mask_refine"), str(cfg.get("device", "cpu"))),
         **footprint_kwargs(cfg.get("footprint")),
     }
     search = YoloSegmenter(weights, imgsz=imgsz, input_hw=letterbox_hw(frame_hw, imgsz), **kw)

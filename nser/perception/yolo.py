@@ -1,6 +1,7 @@
 """YOLO11n-seg through ultralytics: the model builder (offline) and the inference wrapper the
 teacher uses (confidence gate 0.75, best instance, full-resolution mask,
-its boundary refined on the frame's edges by a guided filter: :mod:`nser.perception.refine`).
+its boundary refined on the frame's edges by a guided filter or redrawn by a trained refiner:
+:mod:`nser.perception.refine`).
 The best instance is the most confident one, or, when the caller knows where the car last was
 (the tracking window's full-frame search), the one nearest that box: a car-like patch of the
 floor that outscores the car elsewhere in the frame does not take the flight. With no last box
@@ -30,7 +31,7 @@ from nser._offline import disable_ultralytics_sync, ensure_offline
 from nser.core.errors import ConfigError, DataError
 from nser.data.runs import mask_polygon
 from nser.geometry.footprint import FOOTPRINT_SIGMA, GroundView, ground_area, size_penalty
-from nser.perception.refine import REFINE_EPS, REFINE_RADIUS, refine_mask
+from nser.perception.refine import REFINE_EPS, REFINE_RADIUS, NetRefiner, refine_mask
 
 if TYPE_CHECKING:  # torch is imported lazily: the wrapper loads ultralytics only when used
     import torch
@@ -214,12 +215,14 @@ class YoloSegmenter:
         input_hw: tuple[int, int] | None = None,
         footprint_m2: float | None = None,
         footprint_sigma: float = FOOTPRINT_SIGMA,
+        refiner: NetRefiner | None = None,
     ) -> None:
         """``runtime``: ``torch``, or ``onnx`` / ``openvino`` (exported once, fixed input
         ``input_hw``, which those need: :func:`letterbox_hw` of the frames); ``precision``:
         ``fp32`` or ``bf16`` (torch autocast; OpenVINO's precision hint); ``footprint_m2``: the
         car's seen area on the ground, the size prior of a search given the frame's
-        :class:`~nser.geometry.footprint.GroundView` (None: no prior)."""
+        :class:`~nser.geometry.footprint.GroundView` (None: no prior); ``refiner``: a learned
+        mask refiner, used in place of the guided filter (None: the filter, ``refine_radius``)."""
         if footprint_m2 is not None and not (
             float(footprint_m2) > 0 and math.isfinite(float(footprint_m2))
         ):
@@ -247,6 +250,7 @@ class YoloSegmenter:
             )
         self.runtime, self.precision = runtime, precision
         self.refine_radius, self.refine_eps = int(refine_radius), float(refine_eps)
+        self.refiner = refiner
         self.imgsz, self.conf, self.device = int(imgsz), float(conf), device
         if runtime == "torch":
             self.model = build_yolo(weights)
@@ -270,6 +274,11 @@ class YoloSegmenter:
             )
         self.names = names
 
+    @property
+    def refines(self) -> bool:
+        """Whether ultralytics' mask is redrawn (learned refiner or guided filter)."""
+        return self.refiner is not None or self.refine_radius > 0
+
     def _predict(self, bgr: np.ndarray):
         from nser.core.precision import inference_autocast
 
@@ -282,7 +291,7 @@ class YoloSegmenter:
                 retina_masks=True,
                 verbose=False,
                 device=self.device,
-                predictor=_logits_predictor() if self.refine_radius else None,
+                predictor=_logits_predictor() if self.refines else None,
             )[0]
 
     def _warm(self) -> None:
@@ -335,14 +344,12 @@ class YoloSegmenter:
         )
         m = r.masks.data[i].float().cpu().numpy() > 0.5  # .float(): bf16 has no numpy type
         logits = getattr(r, "mask_logits", None)
-        if self.refine_radius and logits is not None:
-            fine = refine_mask(
-                rgb,
-                logits[i].float().cpu().numpy(),
-                r.boxes.xyxy[i].float().cpu().numpy(),
-                self.refine_radius,
-                self.refine_eps,
-            )
+        if self.refines and logits is not None:
+            lg, box = logits[i].float().cpu().numpy(), r.boxes.xyxy[i].float().cpu().numpy()
+            if self.refiner is not None:
+                fine = self.refiner(rgb, lg, box)
+            else:
+                fine = refine_mask(rgb, lg, box, self.refine_radius, self.refine_eps)
             poly = mask_polygon(fine, min_pixels=1)
             return Segmentation(
                 fine, float(r.boxes.conf[i]), poly if poly is not None else np.zeros((0, 2)), m
@@ -360,12 +367,16 @@ class YoloSegmenter:
         return Segmentation(m, float(r.boxes.conf[i]), np.asarray(poly))
 
 
-def refine_kwargs(refine: Mapping[str, Any] | None) -> dict[str, Any]:
-    """YoloSegmenter keyword arguments from a ``mask_refine`` config block (None: defaults)."""
+def refine_kwargs(refine: Mapping[str, Any] | None, device: str = "cpu") -> dict[str, Any]:
+    """YoloSegmenter keyword arguments from a ``mask_refine`` config block (None: defaults);
+    its ``checkpoint`` (a trained refiner) is loaded once here, so a tracking window's two
+    segmenters share it."""
     refine = refine or {}
+    ckpt = refine.get("checkpoint")
     return {
         "refine_radius": int(refine.get("radius", REFINE_RADIUS)),
         "refine_eps": float(refine.get("eps", REFINE_EPS)),
+        "refiner": NetRefiner(ckpt, device) if ckpt else None,
     }
 
 

@@ -203,8 +203,6 @@ def train_splitter_task(c: dict, out: Path) -> dict[str, Any]:
 
     from nser.data.splitter_data import SplitterDataModule
     from nser.models.splitter import SplitterModule
-    from nser.training.lightning_runner import fit
-    from nser.training.tracking import finish_loggers, log_metrics
 
     L.seed_everything(int(c.get("seed", 0)), workers=True)
     d, m = c["data"], c["model"]
@@ -222,10 +220,31 @@ def train_splitter_task(c: dict, out: Path) -> dict[str, Any]:
         num_workers=d["num_workers"],
         augment=d["augment"],
     )
-    module = SplitterModule(**m)
-    res = fit(
-        module, dm, c, out, monitor=str(c.get("monitor", "val/iou_parts")), mode="max", finish=False
+    res = _fit_and_evaluate(
+        SplitterModule(**m),
+        dm,
+        c,
+        out,
+        lambda ckpt: evaluate_splitter(ckpt, d["root"], int(c["eval"]["max_frames"])),
+        "iou_parts",
+        "val/iou_parts",
     )
+    if "held_out" in res:
+        ev = res["held_out"]
+        log.info("splitter held-out IoU front %.3f back %.3f", ev["iou_front"], ev["iou_back"])
+    return res
+
+
+def _fit_and_evaluate(
+    module, dm, c: dict, out: Path, evaluate, objective: str, monitor: str
+) -> dict[str, Any]:
+    """Fit a LightningModule (the experiment's ``monitor``, else ``monitor``, maximised), then
+    on rank 0 score its best checkpoint with ``evaluate`` into the same loggers
+    (``held_out/*``); the result's ``objective`` is that score's ``objective`` key."""
+    from nser.training.lightning_runner import fit
+    from nser.training.tracking import finish_loggers, log_metrics
+
+    res = fit(module, dm, c, out, monitor=str(c.get("monitor", monitor)), mode="max", finish=False)
     loggers = res.pop("loggers")
     if res["global_rank"] != 0:
         finish_loggers(loggers)
@@ -236,13 +255,74 @@ def train_splitter_task(c: dict, out: Path) -> dict[str, Any]:
         return res
     status = "failed"
     try:
-        ev = evaluate_splitter(res["best_checkpoint"], d["root"], int(c["eval"]["max_frames"]))
+        ev = evaluate(res["best_checkpoint"])
         log_metrics(loggers, {f"held_out/{k}": v for k, v in ev.items()}, step=res["epochs"])
         status = "success"
     finally:
         finish_loggers(loggers, status)
-    log.info("splitter held-out IoU front %.3f back %.3f", ev["iou_front"], ev["iou_back"])
-    return {**res, "held_out": ev, "objective": ev["iou_parts"]}
+    log.info("held-out %s %.3f", objective, ev[objective])
+    return {**res, "held_out": ev, "objective": ev[objective]}
+
+
+def evaluate_refiner(checkpoint: str, root: str | Path, max_frames: int) -> dict[str, Any]:
+    """Car-mask IoU, per frame at the frame's resolution, of the refiner on held-out twin frames
+    against that of its input: each true mask degraded as in training, fixed by the frame."""
+    from nser.data.refiner_data import RefinerDataset, degrade_mask
+    from nser.data.splitter_data import load_frame
+    from nser.perception.refine import NetRefiner
+    from nser.perception.yolo import mask_iou
+
+    ref = NetRefiner(checkpoint)
+    ds = RefinerDataset(
+        root, "val", ref.roi_size, ref.roi_margin, degrade=ref.module.hparams.degrade
+    )
+    step = max(1, len(ds) // max(int(max_frames), 1))
+    refined, given = [], []
+    for i in range(0, len(ds), step):
+        rgb, mask, _ = load_frame(ds.frames[i])
+        prob = np.clip(
+            degrade_mask(mask, np.random.default_rng(i), ds.degrade, rgb), 1e-6, 1 - 1e-6
+        )
+        refined.append(mask_iou(ref(rgb, np.log(prob / (1 - prob))), mask))
+        given.append(mask_iou(prob > 0.5, mask))
+    if not refined:
+        raise DataError(
+            f"no held-out frame with a car mask under {root}; generate val runs (generate.val_runs > 0)."
+        )
+    return {
+        "mask_iou": float(np.mean(refined)),
+        "mask_iou_input": float(np.mean(given)),
+        "frames": len(refined),
+    }
+
+
+def train_refiner_task(c: dict, out: Path) -> dict[str, Any]:
+    import lightning as L
+
+    from nser.data.refiner_data import RefinerDataModule
+    from nser.models.refiner import RefinerModule
+
+    L.seed_everything(int(c.get("seed", 0)), workers=True)
+    d, m = c["data"], c["model"]
+    dataset_yaml(d["root"])  # a clear error when the data is missing
+    dm = RefinerDataModule(
+        train_sources=[d["root"], *d.get("extra_train", [])],
+        roi_size=m["roi_size"],
+        roi_margin=m["roi_margin"],
+        degrade=m.get("degrade"),
+        batch_size=d["batch_size"],
+        num_workers=d["num_workers"],
+        augment=d["augment"],
+    )
+    return _fit_and_evaluate(
+        RefinerModule(**m),
+        dm,
+        c,
+        out,
+        lambda ckpt: evaluate_refiner(ckpt, d["root"], int(c["eval"]["max_frames"])),
+        "mask_iou",
+        "val/iou",
+    )
 
 
 REAL_DATA_HINT = (
