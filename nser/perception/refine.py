@@ -47,6 +47,16 @@ def guided_filter(guide: np.ndarray, p: np.ndarray, radius: int, eps: float) -> 
     return sum(box(a[..., c]) * g[..., c] for c in range(3)) + box(b)
 
 
+def grown_box(box: np.ndarray, hw: tuple[int, int], margin: int) -> tuple[int, int, int, int]:
+    """The box (x1, y1, x2, y2) grown by ``margin`` px and clipped to an (H, W) frame, as
+    integer (c0, r0, c1, r1) slice bounds."""
+    h, w = hw
+    x1, y1, x2, y2 = np.asarray(box, dtype=np.float64)
+    c0, r0 = max(0, int(np.floor(x1)) - margin), max(0, int(np.floor(y1)) - margin)
+    c1, r1 = min(w, int(np.ceil(x2)) + margin), min(h, int(np.ceil(y2)) + margin)
+    return c0, r0, c1, r1
+
+
 def refine_mask(
     rgb: np.ndarray,
     logits: np.ndarray,
@@ -58,9 +68,7 @@ def refine_mask(
     """Binary (H, W) mask: the guided-filtered sigmoid of ``logits`` (H, W) above 0.5, inside the
     box (x1, y1, x2, y2) grown by ``margin``; ``radius`` 0 only thresholds the logits there."""
     h, w = logits.shape
-    x1, y1, x2, y2 = np.asarray(box, dtype=np.float64)
-    c0, r0 = max(0, int(np.floor(x1)) - margin), max(0, int(np.floor(y1)) - margin)
-    c1, r1 = min(w, int(np.ceil(x2)) + margin), min(h, int(np.ceil(y2)) + margin)
+    c0, r0, c1, r1 = grown_box(box, (h, w), margin)
     out = np.zeros((h, w), dtype=bool)
     if c1 <= c0 or r1 <= r0:
         return out
@@ -138,16 +146,7 @@ class NetRefiner:
 
         prob = 1.0 / (1.0 + np.exp(-np.clip(np.asarray(logits, np.float32), -30, 30)))
         if box is not None:
-            h, w = prob.shape
-            x1, y1, x2, y2 = np.asarray(box, dtype=np.float64)
-            c0, r0 = (
-                max(0, int(np.floor(x1)) - REFINE_MARGIN),
-                max(0, int(np.floor(y1)) - REFINE_MARGIN),
-            )
-            c1, r1 = (
-                min(w, int(np.ceil(x2)) + REFINE_MARGIN),
-                min(h, int(np.ceil(y2)) + REFINE_MARGIN),
-            )
+            c0, r0, c1, r1 = grown_box(box, prob.shape, REFINE_MARGIN)
             inside = np.zeros_like(prob)
             inside[r0:r1, c0:c1] = prob[r0:r1, c0:c1]
             prob = inside
