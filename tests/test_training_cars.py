@@ -28,6 +28,7 @@ def test_shipped_cars_are_the_generators_and_twin_random_lists_them(tmp_path):
     kinds = {procedural_car(i, list(KINDS)[i % len(KINDS)])[1]["kind"] for i in range(DEFAULT_N)}
     assert kinds == set(KINDS)
     assert main(["--n"]) == 2 and main(["-h"]) == 2
+    assert main(["--exposed", "1.5"]) == 2 and main(["--exposed"]) == 2
 
 
 @pytest.mark.parametrize("kind", list(KINDS))
@@ -47,6 +48,32 @@ def test_each_kind_loads_at_its_length_with_lights_front_and_back(tmp_path, kind
     assert red and lamps
     assert max(g.centroid[0] for g in red) < 0 < min(g.centroid[0] for g in lamps)
     assert np.all(np.isfinite(scene.bounds))
+
+
+def test_exposed_stance_shows_tyres_beside_an_undercut_body():
+    """Tyres stand out of an exposed car's body, which is narrower at its bottom than at its sill;
+    a flush car's tyres stay inside its body. The shipped family is flush; ``exposed_p`` mixes."""
+    assert {procedural_car(i, "sedan")[1]["stance"] for i in range(DEFAULT_N)} == {"flush"}
+    stances = {procedural_car(i, "sedan", 0.6)[1]["stance"] for i in range(DEFAULT_N)}
+    assert stances == {"exposed", "flush"}
+    for seed in range(12):
+        scene, draw = procedural_car(seed, "estate", 0.6)
+        geoms = list(scene.geometry.values())
+        body = geoms[0]  # the body prism comes first
+        tyres = [g for g in geoms if tuple(g.visual.face_colors[0][:3]) == (22, 22, 22)]
+        assert len(tyres) == 4
+        tyre_y = max(abs(g.bounds[:, 1]).max() for g in tyres)
+        half_w = body.bounds[1, 1]
+        z0 = body.bounds[0, 2]
+        bottom = body.vertices[body.vertices[:, 2] < z0 + 1e-6]
+        if draw["stance"] == "exposed":
+            assert tyre_y > half_w + 0.005 * draw["length_m"]
+            assert abs(bottom[:, 1]).max() < 0.9 * half_w
+            assert z0 >= 0.06 * draw["length_m"] - 1e-9  # raised: the floor shows under it
+        else:
+            assert tyre_y < half_w + 0.02 * draw["length_m"]
+            assert abs(bottom[:, 1]).max() == pytest.approx(half_w)
+        assert scene.extents[0] > scene.extents[1]  # still longer than wide
 
 
 @pytest.mark.slow

@@ -6,9 +6,15 @@ but share the cues that tell front from back: a hood ahead of the windscreen, th
 toward the rear, headlights and a bumper or grille at the front, red tail lights at the back. The
 generator draws those within the ranges of real cars (sedan, hatchback, estate, SUV, pickup,
 sports car, van; see :data:`KINDS`), built from side-profile prisms (the body and the cabin),
-wheels, lights and trim, with random paint, roof and trim colours.
+wheels, lights and trim, with random paint, roof and trim colours. With ``--exposed P`` a share P
+of the cars stands *exposed*: a raised body whose sides slope in under a sill, with bigger tyres
+standing out of it, so training sees the floor under a car and tyres beside it, as a toy car or
+a real one shows them from above (the shipped family is flush, P = 0: measured in
+``docs/results.md``, exposed cars made the YOLO find the held-out car more often but take the
+held-out floor's dark mats for cars).
 
-``python -m nser.sim.cars [DIR] [--n N]`` (default ``data/training_cars``, 48 cars) writes
+``python -m nser.sim.cars [DIR] [--n N] [--exposed P]`` (default ``data/training_cars``, 48 cars,
+P = 0) writes
 ``car_NN.glb`` (front along the mesh's ``+x``, up ``+z``, metres) and ``cars.yaml``, the
 ``sim.target.mesh`` list that ``conf/sim/twin_random.yaml`` uses; the same bytes each time.
 The cross-scene held-out car (:mod:`nser.sim.heldout`, built from ellipsoids) is not of this
@@ -61,6 +67,9 @@ KINDS: dict[str, tuple[tuple[float, float], ...]] = {
     "van": ((0.30, 0.42), (0.40, 0.46), (0.20, 0.25), (0.18, 0.22), (0.30, 0.38), (-0.49, -0.45)),
 }
 GLASS = (35, 45, 60)
+# default share of cars whose tyres stand out of a raised, undercut body (the floor shows under
+# it and the tyres beside it); the others sit flush on hidden wheels. The shipped family is flush.
+EXPOSED_P = 0.0
 
 
 def _rgb(h: float, s: float, v: float) -> tuple[int, int, int]:
@@ -68,15 +77,32 @@ def _rgb(h: float, s: float, v: float) -> tuple[int, int, int]:
     return int(255 * r), int(255 * g), int(255 * b)
 
 
-def _prism(profile: np.ndarray, width: float, rgb: tuple[int, int, int]) -> Any:
-    """A convex side profile (x, z points) extruded ±width/2 along y."""
+def _prism(
+    profile: np.ndarray,
+    width: float,
+    rgb: tuple[int, int, int],
+    undercut: tuple[float, float] | None = None,
+) -> Any:
+    """A convex side profile (x, z points) extruded ±width/2 along y.
+
+    ``undercut=(sill_z, bottom_width)``: the profile's lowest points move up to ``sill_z`` at the
+    full width and stay at the bottom only ``bottom_width`` wide, so the sides slope in under the
+    sill as a real car's do (the floor under the body shows from above).
+    """
     import trimesh
 
-    n = len(profile)
+    rows = [(profile, width)]
+    if undercut is not None:
+        sill_z, bottom_w = undercut
+        low = profile[:, 1] <= profile[:, 1].min() + 1e-9
+        raised = profile.copy()
+        raised[low, 1] = sill_z
+        rows = [(raised, width), (profile[low], bottom_w)]
     pts = np.concatenate(
         [
-            np.c_[profile[:, 0], np.full(n, -width / 2), profile[:, 1]],
-            np.c_[profile[:, 0], np.full(n, width / 2), profile[:, 1]],
+            np.c_[prof[:, 0], np.full(len(prof), side * w / 2), prof[:, 1]]
+            for prof, w in rows
+            for side in (-1, 1)
         ]
     )
     m = trimesh.convex.convex_hull(pts)
@@ -93,19 +119,27 @@ def _box(ext, pos, rgb) -> Any:
     return m
 
 
-def procedural_car(seed: int, kind: str | None = None) -> tuple[Any, dict[str, Any]]:
+def procedural_car(
+    seed: int, kind: str | None = None, exposed_p: float = EXPOSED_P
+) -> tuple[Any, dict[str, Any]]:
     """One car of the family (front +x, up +z, metres), a ``trimesh.Scene``, and its draw.
 
-    ``kind`` is one of :data:`KINDS` (``None``: drawn from the seed).
+    ``kind`` is one of :data:`KINDS` (``None``: drawn from the seed); ``exposed_p`` is the
+    chance that the car stands exposed (its draw's ``stance``).
     """
     import trimesh
 
     rng = np.random.default_rng([int(seed), 104_729])
+    # the stance has its own stream, so the flush cars keep every draw of the family before it
+    stance_rng = np.random.default_rng([int(seed), 104_729, 1])
+    exposed = bool(stance_rng.uniform() < exposed_p)
     kind = str(rng.choice(list(KINDS))) if kind is None else kind
     (length_r, width_r, belt_r, rise_r, front_r, back_r) = KINDS[kind]
     L = float(rng.uniform(*length_r))  # noqa: N806 - the car's length
     W = L * float(rng.uniform(*width_r))  # noqa: N806
     clear = L * float(rng.uniform(0.035, 0.06))
+    if exposed:
+        clear = L * float(stance_rng.uniform(0.06, 0.11))
     belt = clear + L * float(rng.uniform(*belt_r))
     roof = belt + L * float(rng.uniform(*rise_r))
     wheel_r = L * float(rng.uniform(0.075, 0.1))
@@ -128,7 +162,11 @@ def procedural_car(seed: int, kind: str | None = None) -> tuple[Any, dict[str, A
     if rng.uniform() < 0.15:  # white, grey or black paint
         g = int(rng.choice([230, 150, 40]))
         paint = (g, g, g)
-    parts = [_prism(body, W, paint)]
+    undercut = None
+    if exposed:  # the sides slope in under a sill: the floor under the body shows from above
+        sill = clear + min(nose_h * 0.9, (belt - clear) * float(stance_rng.uniform(0.25, 0.5)))
+        undercut = (sill, W * float(stance_rng.uniform(0.6, 0.85)))
+    parts = [_prism(body, W, paint, undercut)]
     # the cabin: windscreen base ahead of the rear base, roof between; glass sides
     x_ws = L * float(rng.uniform(*front_r))
     x_rw = max(L * float(rng.uniform(*back_r)), x_back + tail)
@@ -181,18 +219,41 @@ def procedural_car(seed: int, kind: str | None = None) -> tuple[Any, dict[str, A
             _box((L * 0.06, W * 0.9, L * 0.01), (x_back + L * 0.05, 0, belt + L * 0.06), trim)
         )
     base = L * float(rng.uniform(0.56, 0.66)) / 2
+    wheel_w, wheel_y = L * 0.06, W / 2 - L * 0.02
+    hub = None
+    if exposed:  # bigger tyres standing out of the body, seen from above beside it
+        wheel_r = L * float(stance_rng.uniform(0.08, 0.115))
+        wheel_w = L * float(stance_rng.uniform(0.05, 0.09))
+        wheel_y = W / 2 + L * float(stance_rng.uniform(-0.01, 0.03))
+        if stance_rng.uniform() < 0.5:
+            hub = _rgb(
+                stance_rng.uniform(), stance_rng.uniform(0, 0.3), stance_rng.uniform(0.5, 0.9)
+            )
     for x in (base, -base):
-        for y in (W / 2 - L * 0.02, -W / 2 + L * 0.02):
-            w = trimesh.creation.cylinder(radius=wheel_r, height=L * 0.06, sections=20)
+        for side in (1, -1):
+            w = trimesh.creation.cylinder(radius=wheel_r, height=wheel_w, sections=20)
             w.apply_transform(trimesh.transformations.rotation_matrix(np.pi / 2, [1, 0, 0]))
-            w.apply_translation([x, y, wheel_r])
+            w.apply_translation([x, side * wheel_y, wheel_r])
             w.visual.face_colors = [22, 22, 22, 255]
             parts.append(w)
-    draw = {"kind": kind, "length_m": round(L, 4), "paint": list(paint)}
+            if hub is not None:  # a hub cap on the tyre's outer face
+                c = trimesh.creation.cylinder(radius=wheel_r * 0.55, height=L * 0.006, sections=16)
+                c.apply_transform(trimesh.transformations.rotation_matrix(np.pi / 2, [1, 0, 0]))
+                c.apply_translation([x, side * (wheel_y + wheel_w / 2), wheel_r])
+                c.visual.face_colors = [*hub, 255]
+                parts.append(c)
+    draw = {
+        "kind": kind,
+        "length_m": round(L, 4),
+        "paint": list(paint),
+        "stance": "exposed" if exposed else "flush",
+    }
     return trimesh.Scene(parts), draw
 
 
-def write_cars(folder: str | Path = DEFAULT_DIR, n: int = DEFAULT_N) -> dict[str, Path]:
+def write_cars(
+    folder: str | Path = DEFAULT_DIR, n: int = DEFAULT_N, exposed_p: float = EXPOSED_P
+) -> dict[str, Path]:
     """Write ``n`` cars (seeds 0..n-1, the kinds in turn) and their ``cars.yaml`` list."""
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
@@ -203,32 +264,39 @@ def write_cars(folder: str | Path = DEFAULT_DIR, n: int = DEFAULT_N) -> dict[str
     ]
     out: dict[str, Path] = {}
     for i in range(n):
-        scene, draw = procedural_car(i, kinds[i % len(kinds)])
+        scene, draw = procedural_car(i, kinds[i % len(kinds)], exposed_p)
         name = f"car_{i:02d}.glb"
         out[name] = atomic_write_bytes(folder / name, scene.export(file_type="glb"))
-        lines.append(f"- {{mesh: {folder / name}, length_m: {draw['length_m']}}}  # {draw['kind']}")
+        note = draw["kind"] + (", exposed" if draw["stance"] == "exposed" else "")
+        lines.append(f"- {{mesh: {folder / name}, length_m: {draw['length_m']}}}  # {note}")
     out["cars.yaml"] = atomic_write_text(folder / "cars.yaml", "\n".join(lines) + "\n")
     return out
 
 
 def main(argv: list[str] | None = None) -> int:
     args = list(sys.argv[1:] if argv is None else argv)
-    n = DEFAULT_N
     usage = (
-        f"usage: python -m nser.sim.cars [DIR] [--n N]   (default {DEFAULT_DIR}, {DEFAULT_N} cars)"
+        "usage: python -m nser.sim.cars [DIR] [--n N] [--exposed P]   "
+        f"(default {DEFAULT_DIR}, {DEFAULT_N} cars, P = {EXPOSED_P}: the share of exposed cars)"
     )
-    if "--n" in args:
-        i = args.index("--n")
-        try:
-            n = int(args[i + 1])
-        except (IndexError, ValueError):
-            print(usage)
-            return 2
-        del args[i : i + 2]
+    opts: dict[str, float] = {"--n": DEFAULT_N, "--exposed": EXPOSED_P}
+    for flag, kind in (("--n", int), ("--exposed", float)):
+        if flag in args:
+            i = args.index(flag)
+            try:
+                opts[flag] = kind(args[i + 1])
+            except (IndexError, ValueError):
+                print(usage)
+                return 2
+            del args[i : i + 2]
+    n, exposed = int(opts["--n"]), float(opts["--exposed"])
     if len(args) > 1 or (args and args[0].startswith("-")) or not 1 <= n <= 999:
         print(usage)
         return 2
-    for name, p in write_cars(args[0] if args else DEFAULT_DIR, n).items():
+    if not 0.0 <= exposed <= 1.0:
+        print(f"--exposed is the share of exposed cars, 0 to 1; got {exposed}.\n{usage}")
+        return 2
+    for name, p in write_cars(args[0] if args else DEFAULT_DIR, n, exposed).items():
         print(f"{name}: {p}")
     return 0
 
