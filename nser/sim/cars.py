@@ -119,6 +119,17 @@ def _box(ext, pos, rgb) -> Any:
     return m
 
 
+def _disc(radius, width, pos, rgb, sections) -> Any:
+    """A cylinder with its axis along y (a tyre or a hub cap), centred at ``pos``."""
+    import trimesh
+
+    m = trimesh.creation.cylinder(radius=radius, height=width, sections=sections)
+    m.apply_transform(trimesh.transformations.rotation_matrix(np.pi / 2, [1, 0, 0]))
+    m.apply_translation(np.asarray(pos, float))
+    m.visual.face_colors = [*rgb, 255]
+    return m
+
+
 def procedural_car(
     seed: int, kind: str | None = None, exposed_p: float = EXPOSED_P
 ) -> tuple[Any, dict[str, Any]]:
@@ -231,17 +242,10 @@ def procedural_car(
             )
     for x in (base, -base):
         for side in (1, -1):
-            w = trimesh.creation.cylinder(radius=wheel_r, height=wheel_w, sections=20)
-            w.apply_transform(trimesh.transformations.rotation_matrix(np.pi / 2, [1, 0, 0]))
-            w.apply_translation([x, side * wheel_y, wheel_r])
-            w.visual.face_colors = [22, 22, 22, 255]
-            parts.append(w)
+            parts.append(_disc(wheel_r, wheel_w, (x, side * wheel_y, wheel_r), (22, 22, 22), 20))
             if hub is not None:  # a hub cap on the tyre's outer face
-                c = trimesh.creation.cylinder(radius=wheel_r * 0.55, height=L * 0.006, sections=16)
-                c.apply_transform(trimesh.transformations.rotation_matrix(np.pi / 2, [1, 0, 0]))
-                c.apply_translation([x, side * (wheel_y + wheel_w / 2), wheel_r])
-                c.visual.face_colors = [*hub, 255]
-                parts.append(c)
+                pos = (x, side * (wheel_y + wheel_w / 2), wheel_r)
+                parts.append(_disc(wheel_r * 0.55, L * 0.006, pos, hub, 16))
     draw = {
         "kind": kind,
         "length_m": round(L, 4),
