@@ -363,6 +363,29 @@ def test_scene_draws_are_seeded_and_within_bounds(tmp_path):
         draw_scene({"target_hue_deg": [5, -5]}, (0,), 0, 1)
 
 
+def test_floor_mats_are_drawn_last_and_laid_flat():
+    import dataclasses
+
+    from nser.sim.randomize import draw_scene
+    from nser.sim.textures import carpet_texture, lay_mats
+
+    base = {"floor": ["procedural", "cars"], "distractors": [0, 6], "target_hue_deg": [-9, 9]}
+    for k in range(20):  # mats are drawn last: every other field of a scene stays as it was
+        plain = draw_scene(base, (3, k), 0, 4)
+        matted = draw_scene({**base, "floor_mats": [2, 5], "mat_side_m": [0.2, 0.4]}, (3, k), 0, 4)
+        assert plain.floor_mats == 0 and 2 <= matted.floor_mats <= 5
+        assert dataclasses.replace(matted, floor_mats=0, mat_side_m=plain.mat_side_m) == plain
+    with pytest.raises(ConfigError, match="floor_mats"):
+        draw_scene({"floor_mats": [4, 1]}, (0,), 0, 1)
+    floor = carpet_texture("checker", 1, (2.0, 2.0), 40.0)
+    rng = np.random.default_rng(0)
+    out = lay_mats(floor, rng, 6, 40.0, (0.3, 0.5))
+    assert out.shape == floor.shape and out.dtype == np.uint8
+    changed = np.abs(out.astype(int) - floor.astype(int)).max(axis=2) > 0
+    assert 0.05 < changed.mean() < 0.6  # six mats of 0.3-0.5 m on 4 m², overlapping or clipped
+    assert np.array_equal(lay_mats(floor, rng, 0, 40.0), floor)
+
+
 @pytest.mark.slow
 def test_random_twin_varies_scenes_keeps_labels_and_is_deterministic(camera_cfg, tmp_path):
     from nser.sim.twin import Twin
@@ -385,6 +408,23 @@ def test_random_twin_varies_scenes_keeps_labels_and_is_deterministic(camera_cfg,
     assert np.abs(frames[0].rgb.astype(int) - frames[1].rgb.astype(int)).mean() > 10
     with Twin(_random_cfg(tmp_path, 1), cam) as tw:  # the same seeds: the same scene and frame
         assert np.array_equal(tw.render(*g).rgb, frames[1].rgb)
+
+
+@pytest.mark.slow
+def test_random_twin_lays_mats_on_its_floor_only(camera_cfg, tmp_path):
+    from nser.sim.twin import Twin
+
+    cam = {**camera_cfg, **SMALL}
+    sim = _random_cfg(tmp_path, 2)
+    sim["randomize"].update(floor_mats=[0, 0])
+    with Twin(sim, cam) as tw:
+        bare, fr = tw.textures[0], tw.render(-1.12, 0.0, 1.1, 0.0)
+    sim["randomize"].update(floor_mats=[8, 8], mat_side_m=[0.3, 0.6])
+    with Twin(sim, cam) as tw:
+        assert tw.draw.floor_mats == 8
+        matted, mf = tw.textures[0], tw.render(-1.12, 0.0, 1.1, 0.0)
+    assert bare.shape == matted.shape and np.abs(bare.astype(int) - matted.astype(int)).mean() > 1
+    assert np.array_equal(fr.mask, mf.mask) and np.array_equal(fr.part, mf.part)  # labels stay
 
 
 @pytest.mark.slow

@@ -14,6 +14,8 @@ Ranges are ``[lo, hi]`` pairs (uniform; integers inclusive). Keys (all optional)
   ``diffuse``, ``tint`` (three [lo, hi] ranges: the light's colour per channel);
 - ``distractors`` (primitive objects), ``distractor_cars`` (toy cars in random colours: hard
   negatives that are not the target), ``distractor_scale`` (their size relative to the target);
+- ``floor_mats`` (flat mats and rugs laid on the floor, most of them dark:
+  :func:`nser.sim.textures.lay_mats`), ``mat_side_m`` (their sides in metres);
 - ``target_hue_deg``, ``target_brightness``: the target's colour within bounds.
 """
 
@@ -50,6 +52,8 @@ class SceneDraw:
     target_brightness: float = 1.0
     target_index: int = 0
     seed: int = 0
+    floor_mats: int = 0
+    mat_side_m: tuple[float, float] = (0.2, 0.9)
 
 
 def _range(rnd: Mapping[str, Any], key: str, default: tuple[float, float]) -> tuple[float, float]:
@@ -100,6 +104,7 @@ def draw_scene(
     }
     d_lo, d_hi = _range(rnd, "distractors", (0, 0))
     c_lo, c_hi = _range(rnd, "distractor_cars", (0, 0))
+    m_lo, m_hi = _range(rnd, "floor_mats", (0, 0))
     return SceneDraw(
         floor=floor,
         carpet_style=str(rng.choice(CARPET_STYLES)),
@@ -115,4 +120,7 @@ def draw_scene(
         target_brightness=float(rng.uniform(*_range(rnd, "target_brightness", (1.0, 1.0)))),
         target_index=int(rng.integers(0, max(n_targets, 1))),
         seed=int(rng.integers(0, 2**31 - 1)),
+        # drawn last, so the fields above stay what they were before mats existed
+        floor_mats=int(rng.integers(int(m_lo), int(m_hi) + 1)),
+        mat_side_m=_range(rnd, "mat_side_m", (0.2, 0.9)),
     )

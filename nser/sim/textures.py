@@ -201,3 +201,49 @@ def rug_photo(size: int = 512, seed: int = 0, cars: int = 14) -> np.ndarray:
     light = 0.85 + 0.3 * (xx / size) * (1 - 0.5 * yy / size)  # uneven lighting of a real photo
     out = img.astype(np.float32) * light[..., None] + rng.normal(0, 4, img.shape)
     return np.clip(out, 0, 255).astype(np.uint8)
+
+
+def lay_mats(
+    img: np.ndarray,
+    rng: np.random.Generator,
+    n: int,
+    pixels_per_m: float,
+    side_m: tuple[float, float] = (0.2, 0.9),
+) -> np.ndarray:
+    """``img`` with ``n`` flat mats laid on it: rotated rectangles of ``side_m`` metres a side,
+    most of them dark and plain, some coloured or with a border band and woven texture.
+
+    Why: a black car seen from above is a dark blob; with only cars dark and compact among the
+    training floors, a segmenter learns "dark patch = car" and takes a room's door mats and rugs
+    for the target. Flat mats teach it that the car is the thing with relief and wheels.
+    """
+    out = img.astype(np.float32)
+    h, w = out.shape[:2]
+    for _ in range(int(n)):
+        a, b = (rng.uniform(*side_m, 2) * pixels_per_m).tolist()
+        centre = (float(rng.uniform(0, w)), float(rng.uniform(0, h)))
+        if rng.random() < 0.65:  # dark: black, charcoal, navy, brown
+            hue, sat, val = rng.uniform(0, 180), rng.uniform(0, 110), rng.uniform(20, 85)
+        else:
+            hue, sat, val = rng.uniform(0, 180), rng.uniform(40, 200), rng.uniform(60, 200)
+        col = cv2.cvtColor(np.uint8([[[hue, sat, val]]]), cv2.COLOR_HSV2RGB)[0, 0].astype(float)
+        angle = float(rng.uniform(0, 180))
+        box = cv2.boxPoints((centre, (a, b), angle))
+        mask = np.zeros((h, w), np.uint8)
+        cv2.fillPoly(mask, [np.round(box * 8).astype(np.int32)], 255, cv2.LINE_AA, shift=3)
+        if not mask.any():
+            continue
+        tone = np.ones((h, w), np.float32)
+        if rng.random() < 0.5:  # woven or tufted surface
+            tone = 0.85 + 0.3 * _noise(rng, h, w, float(rng.uniform(0.8, 3.0)))
+        if rng.random() < 0.35:  # a border band in another shade
+            inner = np.zeros_like(mask)
+            k = float(rng.uniform(0.65, 0.85))
+            ibox = cv2.boxPoints((centre, (a * k, b * k), angle))
+            cv2.fillPoly(inner, [np.round(ibox).astype(np.int32)], 1)
+            tone = tone * np.where(inner > 0, 1.0, float(rng.uniform(0.5, 1.6)))
+        m = mask > 0
+        alpha = (mask[m].astype(np.float32) / 255.0)[:, None]  # anti-aliased edges
+        mat = (col[None] * tone[m][:, None]).clip(0, 255)
+        out[m] = alpha * mat + (1 - alpha) * out[m]
+    return np.clip(out, 0, 255).astype(np.uint8)

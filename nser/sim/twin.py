@@ -33,6 +33,7 @@ from nser.sim.scene import Scene
 from nser.sim.textures import (
     carpet_texture,
     floor_texture,
+    lay_mats,
     load_image,
     rug_photo,
     tiled_texture,
@@ -257,6 +258,9 @@ class Twin:
                 self.geo.carpet_size,
                 ppm,
             )
+        if d is not None and d.floor_mats:
+            mats = np.random.default_rng([d.seed, 6151])
+            carpet = lay_mats(carpet, mats, d.floor_mats, ppm, d.mat_side_m)
         if inputs.wall_images:  # one tile of walls.tile_m metres, repeated along the walls
             img = _pick(inputs.wall_images, walls.get("pick"), seed)
             tm = float(walls.get("tile_m") or 2.0)
