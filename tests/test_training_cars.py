@@ -52,10 +52,13 @@ def test_each_kind_loads_at_its_length_with_lights_front_and_back(tmp_path, kind
 
 def test_exposed_stance_shows_tyres_beside_an_undercut_body():
     """Tyres stand out of an exposed car's body, which is narrower at its bottom than at its sill;
-    a flush car's tyres stay inside its body. The shipped family is flush; ``exposed_p`` mixes."""
-    assert {procedural_car(i, "sedan")[1]["stance"] for i in range(DEFAULT_N)} == {"flush"}
-    stances = {procedural_car(i, "sedan", 0.6)[1]["stance"] for i in range(DEFAULT_N)}
-    assert stances == {"exposed", "flush"}
+    a flush car's tyres stay inside its body. ``exposed_p`` mixes the two (the shipped family,
+    0.6); with 0 every car is flush, and a car's length does not depend on its stance."""
+    flush = [procedural_car(i, "sedan", 0.0)[1] for i in range(DEFAULT_N)]
+    assert {d["stance"] for d in flush} == {"flush"}
+    shipped = [procedural_car(i, "sedan")[1] for i in range(DEFAULT_N)]
+    assert {d["stance"] for d in shipped} == {"exposed", "flush"}
+    assert [d["length_m"] for d in shipped] == [d["length_m"] for d in flush]
     for seed in range(12):
         scene, draw = procedural_car(seed, "estate", 0.6)
         geoms = list(scene.geometry.values())

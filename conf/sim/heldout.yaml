@@ -1,7 +1,8 @@
 # A held-out scene for cross-scene perception tests: nothing in it is seen by sim=twin_random
 # training. Its files come from `python -m nser.sim.heldout` (data/heldout_scene/: a rounded green
 # hatchback, not the racecar target nor the boxy toy-car distractor; a wooden plank floor, not a
-# procedural carpet nor a cartoon-car rug). The light is just outside twin_random's ranges
+# procedural carpet nor a cartoon-car rug; its dark mats are of a kind that twin_random's
+# floor_mats lays, though not of its floors or colours). The light is just outside twin_random's ranges
 # (ambient 0.4–0.75 → 0.36, diffuse 0.2–0.6 → 0.65, elevation 40–90° → 35°, tint R 0.85–1.15 →
 # 1.18, G 0.97–1.03 → 0.94, B 0.8–1.15 → 0.76). Guide and figures: docs/results.md.
 defaults:

@@ -1,50 +1,50 @@
 # sim.target.mesh list of the procedural training cars (python -m nser.sim.cars);
 # paths relative to the working directory, front +x, up +z
-- {mesh: data/training_cars/car_00.glb, length_m: 0.2901}  # sedan
+- {mesh: data/training_cars/car_00.glb, length_m: 0.2901}  # sedan, exposed
 - {mesh: data/training_cars/car_01.glb, length_m: 0.2636}  # hatchback
-- {mesh: data/training_cars/car_02.glb, length_m: 0.3982}  # estate
+- {mesh: data/training_cars/car_02.glb, length_m: 0.3982}  # estate, exposed
 - {mesh: data/training_cars/car_03.glb, length_m: 0.3502}  # suv
-- {mesh: data/training_cars/car_04.glb, length_m: 0.4106}  # pickup
-- {mesh: data/training_cars/car_05.glb, length_m: 0.3723}  # sports
-- {mesh: data/training_cars/car_06.glb, length_m: 0.3065}  # van
+- {mesh: data/training_cars/car_04.glb, length_m: 0.4106}  # pickup, exposed
+- {mesh: data/training_cars/car_05.glb, length_m: 0.3723}  # sports, exposed
+- {mesh: data/training_cars/car_06.glb, length_m: 0.3065}  # van, exposed
 - {mesh: data/training_cars/car_07.glb, length_m: 0.3824}  # sedan
-- {mesh: data/training_cars/car_08.glb, length_m: 0.2538}  # hatchback
+- {mesh: data/training_cars/car_08.glb, length_m: 0.2538}  # hatchback, exposed
 - {mesh: data/training_cars/car_09.glb, length_m: 0.3966}  # estate
 - {mesh: data/training_cars/car_10.glb, length_m: 0.3092}  # suv
-- {mesh: data/training_cars/car_11.glb, length_m: 0.419}  # pickup
+- {mesh: data/training_cars/car_11.glb, length_m: 0.419}  # pickup, exposed
 - {mesh: data/training_cars/car_12.glb, length_m: 0.2824}  # sports
-- {mesh: data/training_cars/car_13.glb, length_m: 0.3514}  # van
-- {mesh: data/training_cars/car_14.glb, length_m: 0.3208}  # sedan
+- {mesh: data/training_cars/car_13.glb, length_m: 0.3514}  # van, exposed
+- {mesh: data/training_cars/car_14.glb, length_m: 0.3208}  # sedan, exposed
 - {mesh: data/training_cars/car_15.glb, length_m: 0.2418}  # hatchback
 - {mesh: data/training_cars/car_16.glb, length_m: 0.3172}  # estate
-- {mesh: data/training_cars/car_17.glb, length_m: 0.3631}  # suv
-- {mesh: data/training_cars/car_18.glb, length_m: 0.3604}  # pickup
-- {mesh: data/training_cars/car_19.glb, length_m: 0.3084}  # sports
-- {mesh: data/training_cars/car_20.glb, length_m: 0.4131}  # van
-- {mesh: data/training_cars/car_21.glb, length_m: 0.3898}  # sedan
-- {mesh: data/training_cars/car_22.glb, length_m: 0.3108}  # hatchback
+- {mesh: data/training_cars/car_17.glb, length_m: 0.3631}  # suv, exposed
+- {mesh: data/training_cars/car_18.glb, length_m: 0.3604}  # pickup, exposed
+- {mesh: data/training_cars/car_19.glb, length_m: 0.3084}  # sports, exposed
+- {mesh: data/training_cars/car_20.glb, length_m: 0.4131}  # van, exposed
+- {mesh: data/training_cars/car_21.glb, length_m: 0.3898}  # sedan, exposed
+- {mesh: data/training_cars/car_22.glb, length_m: 0.3108}  # hatchback, exposed
 - {mesh: data/training_cars/car_23.glb, length_m: 0.3899}  # estate
-- {mesh: data/training_cars/car_24.glb, length_m: 0.351}  # suv
-- {mesh: data/training_cars/car_25.glb, length_m: 0.3922}  # pickup
+- {mesh: data/training_cars/car_24.glb, length_m: 0.351}  # suv, exposed
+- {mesh: data/training_cars/car_25.glb, length_m: 0.3922}  # pickup, exposed
 - {mesh: data/training_cars/car_26.glb, length_m: 0.3544}  # sports
-- {mesh: data/training_cars/car_27.glb, length_m: 0.3429}  # van
-- {mesh: data/training_cars/car_28.glb, length_m: 0.3578}  # sedan
-- {mesh: data/training_cars/car_29.glb, length_m: 0.3219}  # hatchback
-- {mesh: data/training_cars/car_30.glb, length_m: 0.3833}  # estate
+- {mesh: data/training_cars/car_27.glb, length_m: 0.3429}  # van, exposed
+- {mesh: data/training_cars/car_28.glb, length_m: 0.3578}  # sedan, exposed
+- {mesh: data/training_cars/car_29.glb, length_m: 0.3219}  # hatchback, exposed
+- {mesh: data/training_cars/car_30.glb, length_m: 0.3833}  # estate, exposed
 - {mesh: data/training_cars/car_31.glb, length_m: 0.3015}  # suv
 - {mesh: data/training_cars/car_32.glb, length_m: 0.4198}  # pickup
-- {mesh: data/training_cars/car_33.glb, length_m: 0.3369}  # sports
-- {mesh: data/training_cars/car_34.glb, length_m: 0.3568}  # van
+- {mesh: data/training_cars/car_33.glb, length_m: 0.3369}  # sports, exposed
+- {mesh: data/training_cars/car_34.glb, length_m: 0.3568}  # van, exposed
 - {mesh: data/training_cars/car_35.glb, length_m: 0.2881}  # sedan
-- {mesh: data/training_cars/car_36.glb, length_m: 0.2908}  # hatchback
+- {mesh: data/training_cars/car_36.glb, length_m: 0.2908}  # hatchback, exposed
 - {mesh: data/training_cars/car_37.glb, length_m: 0.3576}  # estate
-- {mesh: data/training_cars/car_38.glb, length_m: 0.2981}  # suv
-- {mesh: data/training_cars/car_39.glb, length_m: 0.3459}  # pickup
-- {mesh: data/training_cars/car_40.glb, length_m: 0.3173}  # sports
+- {mesh: data/training_cars/car_38.glb, length_m: 0.2981}  # suv, exposed
+- {mesh: data/training_cars/car_39.glb, length_m: 0.3459}  # pickup, exposed
+- {mesh: data/training_cars/car_40.glb, length_m: 0.3173}  # sports, exposed
 - {mesh: data/training_cars/car_41.glb, length_m: 0.3446}  # van
-- {mesh: data/training_cars/car_42.glb, length_m: 0.312}  # sedan
+- {mesh: data/training_cars/car_42.glb, length_m: 0.312}  # sedan, exposed
 - {mesh: data/training_cars/car_43.glb, length_m: 0.2464}  # hatchback
-- {mesh: data/training_cars/car_44.glb, length_m: 0.3136}  # estate
+- {mesh: data/training_cars/car_44.glb, length_m: 0.3136}  # estate, exposed
 - {mesh: data/training_cars/car_45.glb, length_m: 0.3566}  # suv
-- {mesh: data/training_cars/car_46.glb, length_m: 0.3459}  # pickup
+- {mesh: data/training_cars/car_46.glb, length_m: 0.3459}  # pickup, exposed
 - {mesh: data/training_cars/car_47.glb, length_m: 0.2873}  # sports

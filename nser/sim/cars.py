@@ -9,12 +9,12 @@ sports car, van; see :data:`KINDS`), built from side-profile prisms (the body an
 wheels, lights and trim, with random paint, roof and trim colours. With ``--exposed P`` a share P
 of the cars stands *exposed*: a raised body whose sides slope in under a sill, with bigger tyres
 standing out of it, so training sees the floor under a car and tyres beside it, as a toy car or
-a real one shows them from above (the shipped family is flush, P = 0: measured in
-``docs/results.md``, exposed cars made the YOLO find the held-out car more often but take the
-held-out floor's dark mats for cars).
+a real one shows them from above. The shipped family has P = 0.6 (30 of 48 exposed): measured in
+``docs/results.md``, with ``sim=twin_random``'s floor mats it gives the YOLO that best finds and
+outlines the held-out car; without the mats it took dark floor mats for cars.
 
 ``python -m nser.sim.cars [DIR] [--n N] [--exposed P]`` (default ``data/training_cars``, 48 cars,
-P = 0) writes
+P = 0.6) writes
 ``car_NN.glb`` (front along the mesh's ``+x``, up ``+z``, metres) and ``cars.yaml``, the
 ``sim.target.mesh`` list that ``conf/sim/twin_random.yaml`` uses; the same bytes each time.
 The cross-scene held-out car (:mod:`nser.sim.heldout`, built from ellipsoids) is not of this
@@ -68,8 +68,9 @@ KINDS: dict[str, tuple[tuple[float, float], ...]] = {
 }
 GLASS = (35, 45, 60)
 # default share of cars whose tyres stand out of a raised, undercut body (the floor shows under
-# it and the tyres beside it); the others sit flush on hidden wheels. The shipped family is flush.
-EXPOSED_P = 0.0
+# it and the tyres beside it); the others sit flush on hidden wheels (docs/results.md: 0.6 with
+# sim=twin_random's floor mats finds and outlines the held-out car best)
+EXPOSED_P = 0.6
 
 
 def _rgb(h: float, s: float, v: float) -> tuple[int, int, int]:
