@@ -3,7 +3,8 @@
 For each frame with a visible car in the run folders given, the YOLO segmenter of the
 ``perception`` config (``perceval``'s composition, so its gate, refinement and size) finds the
 car mask; then the parts are scored against the true part map (mean of front and back IoU; a frame
-where YOLO finds nothing scores 0) under four splits of the mask:
+where YOLO finds nothing scores 0; ``not_the_car`` counts the detected frames whose instance has
+IoU < 0.05 with the car) under four splits of the mask:
 
 - ``told``:     the splitter checkpoint given (``model.context=told``), told the frame's nose;
 - ``straight``: the straight line across the mask's centroid, square to the told nose (the split a
@@ -108,6 +109,10 @@ def main() -> None:
             det = [r["confidence"] >= g and "told" in r for r in rows]
             res[f"gate_{g}"] = {
                 "detected": float(np.mean(det)),
+                # the most confident instance is something else (a mat, a distractor)
+                "not_the_car": int(
+                    sum(d and r["mask_iou"] < 0.05 for r, d in zip(rows, det, strict=True))
+                ),
                 **{
                     k: float(np.mean([r[k] if d else 0.0 for r, d in zip(rows, det, strict=True)]))
                     for k in ("mask_iou", "told", "straight", "true_split")
