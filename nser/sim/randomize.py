@@ -29,7 +29,7 @@ from typing import Any
 import numpy as np
 
 from nser.core.errors import ConfigError
-from nser.sim.textures import CARPET_STYLES
+from nser.sim.textures import CARPET_STYLES, MAT_SIDE_M
 
 FLOOR_SOURCES = ("procedural", "cars", "images")
 
@@ -53,7 +53,7 @@ class SceneDraw:
     target_index: int = 0
     seed: int = 0
     floor_mats: int = 0
-    mat_side_m: tuple[float, float] = (0.2, 0.9)
+    mat_side_m: tuple[float, float] = MAT_SIDE_M
 
 
 def _range(rnd: Mapping[str, Any], key: str, default: tuple[float, float]) -> tuple[float, float]:
@@ -122,5 +122,5 @@ def draw_scene(
         seed=int(rng.integers(0, 2**31 - 1)),
         # drawn last, so the fields above stay what they were before mats existed
         floor_mats=int(rng.integers(int(m_lo), int(m_hi) + 1)),
-        mat_side_m=_range(rnd, "mat_side_m", (0.2, 0.9)),
+        mat_side_m=_range(rnd, "mat_side_m", MAT_SIDE_M),
     )

@@ -11,6 +11,7 @@ import cv2
 import numpy as np
 
 CARPET_STYLES = ("shag", "persian", "stripes", "checker")
+MAT_SIDE_M = (0.2, 0.9)  # a floor mat's sides, metres, where sim.randomize.mat_side_m is unset
 
 
 def _noise(rng: np.random.Generator, h: int, w: int, scale: float) -> np.ndarray:
@@ -208,7 +209,7 @@ def lay_mats(
     rng: np.random.Generator,
     n: int,
     pixels_per_m: float,
-    side_m: tuple[float, float] = (0.2, 0.9),
+    side_m: tuple[float, float] = MAT_SIDE_M,
 ) -> np.ndarray:
     """``img`` with ``n`` flat mats laid on it: rotated rectangles of ``side_m`` metres a side,
     most of them dark and plain, some coloured or with a border band and woven texture.
