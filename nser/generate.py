@@ -332,6 +332,17 @@ def _dagger_pilot(
     return DaggerPilot(teacher, _STUDENTS[key], cfg, seed)
 
 
+CARPET_SEEDS = 2**31 - 1
+"""The range of a run's carpet seed, which with ``sim.randomize`` also seeds the run's whole scene
+(floor, light, distractors, target): wide, so that runs do not share scenes (a range of 1000
+gave 735 runs about 520 distinct scenes)."""
+
+
+def run_carpet(rng: np.random.Generator) -> tuple[str, int]:
+    """A run's own carpet (style, seed), drawn from the run's generator."""
+    return str(rng.choice(CARPET_STYLES)), int(rng.integers(0, CARPET_SEEDS))
+
+
 def generate_run(
     spec: dict, cfg: dict, runs_dir: str, jpeg_quality: int, material: dict | None = None
 ) -> dict:
@@ -342,7 +353,7 @@ def generate_run(
     carpet = None
     # a new carpet seed per run; with sim.randomize (sim=twin_random) it seeds the run's scene
     if spec["randomize_carpet"] or (cfg["sim"] or {}).get("randomize"):
-        carpet = (str(rng.choice(CARPET_STYLES)), int(rng.integers(0, 1000)))
+        carpet = run_carpet(rng)
     twin = _twin(cfg["sim"], cfg["camera"], spec["quality"], carpet, spec["distractors"])
     twin.set_gimbal(spec["gimbal_deg"])
     params = DroneParams(**cfg["drone"])

@@ -156,3 +156,16 @@ def test_twin_cache_is_bounded_and_closes_what_it_drops(monkeypatch):
     assert again is made[3] and len(made) == gen.MAX_TWINS + 3
     gen._twin({"name": "t"}, {}, "low", ("blobs", 99), 0)  # drops the least recently used: 4
     assert made[4].closed and not made[3].closed
+
+
+def test_runs_of_a_randomised_dataset_get_their_own_scenes():
+    """A run's carpet seed also seeds its whole randomised scene: 2000 runs draw 2000 of them
+    (a range of 1000 seeds gave 735 runs about 520 scenes, a third of them shared)."""
+    from nser.app.stages import resolved_config
+    from nser.generate import run_carpet, run_specs
+
+    g = resolved_config("generate", ["generate.train_runs=1900", "generate.val_runs=100"])
+    specs = run_specs(g["generate"], g["sim"])
+    carpets = [run_carpet(np.random.default_rng(s["seed"])) for s in specs]
+    assert len({seed for _, seed in carpets}) == len(specs) == 2000
+    assert carpets == [run_carpet(np.random.default_rng(s["seed"])) for s in specs]  # reproducible
