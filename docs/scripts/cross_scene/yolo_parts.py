@@ -53,6 +53,19 @@ def straight(mask: np.ndarray, direction: np.ndarray) -> np.ndarray:
     return out
 
 
+def car_frames(run: Path):
+    """(frame row, true part map, RGB frame, its nose view) of each frame of ``run`` with the
+    car in view (at least 60 true car pixels) and a known nose."""
+    views = nose_views(run)
+    for t in read_run(run):
+        if t.part_path is None or t.name not in views:
+            continue
+        truth = cv2.imread(str(t.part_path), cv2.IMREAD_UNCHANGED)
+        if truth is None or int((truth > 0).sum()) < 60:
+            continue
+        yield t, truth, cv2.cvtColor(cv2.imread(str(t.image)), cv2.COLOR_BGR2RGB), views[t.name]
+
+
 def main() -> None:
     yolo, ckpt, out_path, gates = sys.argv[1:5]
     gates = sorted(float(g) for g in gates.split(","))
@@ -72,21 +85,14 @@ def main() -> None:
         rows = []
         for run in map(Path, runs):
             intr = Intrinsics.from_dict(json.loads((run / "meta.json").read_text())["intrinsics"])
-            views = nose_views(run)
-            for t in read_run(run):
-                if t.part_path is None or t.name not in views:
-                    continue
-                truth = cv2.imread(str(t.part_path), cv2.IMREAD_UNCHANGED)
-                if truth is None or int((truth > 0).sum()) < 60:
-                    continue
-                rgb = cv2.cvtColor(cv2.imread(str(t.image)), cv2.COLOR_BGR2RGB)
+            for t, truth, rgb, nose in car_frames(run):
                 key = rgb.shape[:2]
                 if key not in segmenters:
                     segmenters[key] = build_segmenter(
                         yolo, p, intr.scaled(rgb.shape[1] / intr.width)
                     )
                 seg = segmenters[key](rgb)
-                nose, car = views[t.name], truth > 0
+                car = truth > 0
                 d_true = nose.direction(car)
                 row = {
                     "frame": f"{run.name}/{t.name}",

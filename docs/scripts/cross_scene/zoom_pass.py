@@ -16,13 +16,10 @@ import math
 import sys
 from pathlib import Path
 
-import cv2
 import numpy as np
-from yolo_parts import parts_iou
+from yolo_parts import car_frames, parts_iou
 
 from nser.core.io import atomic_write_text
-from nser.data.ground_truth import read_run
-from nser.data.splitter_data import nose_views
 from nser.perception.evaluation import nearest_parts
 from nser.perception.splitter import SplitterPredictor
 from nser.perception.window import Window, mask_box
@@ -69,15 +66,8 @@ def main() -> None:
     for name, runs in sets.items():
         rows = []
         for run in map(Path, runs):
-            views = nose_views(run)
-            for t in read_run(run):
-                if t.part_path is None or t.name not in views:
-                    continue
-                truth = cv2.imread(str(t.part_path), cv2.IMREAD_UNCHANGED)
-                if truth is None or int((truth > 0).sum()) < 60:
-                    continue
-                rgb = cv2.cvtColor(cv2.imread(str(t.image)), cv2.COLOR_BGR2RGB)
-                hw, nose = rgb.shape[:2], views[t.name]
+            for t, truth, rgb, nose in car_frames(run):
+                hw = rgb.shape[:2]
                 if "search" not in nets:
                     nets["search"] = YoloSegmenter(
                         yolo, imgsz=640, input_hw=letterbox_hw(hw, 640), **kw
