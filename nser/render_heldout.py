@@ -74,6 +74,12 @@ def heldout_spec(cfg: DictConfig) -> tuple[dict, dict, dict]:
     scene's ``look`` options, from the job's config."""
     r = cfg.render_heldout
     sim, camera = to_container(cfg.sim), to_container(cfg.camera)
+    if str(sim.get("part_labels", "body")) != "body":
+        raise ConfigError(
+            f"sim.part_labels={sim['part_labels']!r}: Blender's frames carry the twin's body "
+            "labels only (each pixel's surface point against the plane across the car). Leave "
+            "sim.part_labels=body here, or make annotation labels with python -m nser.generate."
+        )
     altitude = float(r.altitude if r.altitude is not None else cfg.drone.altitude)
     rc = to_container(r)
     settings = {k: rc[k] for k in SETTINGS}

@@ -109,6 +109,17 @@ def test_bad_values_are_config_errors(tmp_path, key, value, needle):
     assert not (tmp_path / "runs").exists()
 
 
+def test_annotation_part_labels_are_refused_with_a_reason(tmp_path):
+    """Blender's frames carry body labels only: sim.part_labels=annotation is a clear error."""
+    from nser.render_heldout import run
+
+    cfg = _job_cfg(tmp_path)
+    cfg.sim.part_labels = "annotation"
+    with pytest.raises(ConfigError, match=r"sim.part_labels='annotation'.*nser.generate"):
+        run(cfg, tmp_path)
+    assert not (tmp_path / "runs").exists()
+
+
 @needs_bpy
 def test_blender_ground_truth_agrees_with_the_twin(sim_cfg, camera_cfg, tmp_path):
     from nser.render.blender import Camera, render, scene_description

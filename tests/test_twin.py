@@ -173,3 +173,46 @@ def test_shifted_twin_keeps_ground_truth_aligned(sim_cfg, camera_cfg):
         assert inter > 0.6  # the same car, slightly displaced by the lens distortion
         # the car's pixels in the shifted frame are car-coloured (GT warped with the image)
         assert a.rgb[a.mask][:, 2].mean() > a.rgb[~a.mask][:, 2].mean()
+
+
+@pytest.mark.parametrize("name", ["goal", "front_left", "left"])
+def test_annotation_part_labels_follow_the_papers_rule(sim_cfg, camera_cfg, name):
+    """``sim.part_labels=annotation``: the same car pixels, split by a straight line across the
+    mask's centroid square to the on-screen nose, as ``nser.annotate`` labels real frames."""
+    from nser.sim.twin import Twin
+
+    p = Pose2D.from_cfg(sim_cfg["goal"]) if name == "goal" else start_pose(name, sim_cfg["poses"])
+    cam = dict(camera_cfg, width=320, height=180)
+    with Twin(sim_cfg, cam) as body, Twin(dict(sim_cfg, part_labels="annotation"), cam) as ann:
+        b, a = (t.render(p.x, p.y, 1.1, p.yaw, rgb=False) for t in (body, ann))
+    assert np.array_equal(a.mask, b.mask)
+    front, back = a.part == PART_FRONT, a.part == PART_BACK
+    assert front.sum() > 20 and back.sum() > 20
+    # a straight split across the centroid: some line through it puts every front pixel on one
+    # side and every back pixel on the other, square to the car's axis as it runs on screen there
+    v, u = np.nonzero(a.mask)
+    c = np.array([u.mean(), v.mean()])
+    angles = np.radians(np.arange(0.0, 360.0, 0.25))
+    normals = np.stack([np.cos(angles), np.sin(angles)], 1)
+    side = (np.stack([u, v], 1) - c) @ normals.T > 0  # (pixels, angles)
+    wrong = (side != (a.part[v, u] == PART_FRONT)[:, None]).mean(0)
+    assert wrong.min() < 0.005
+    d = normals[int(wrong.argmin())]
+    ground = np.array([[0.0, 0.0, 0.0], [0.1, 0.0, 0.0]])  # the car's axis, nose toward +x
+    axis = np.diff(a.intr.project(world_to_camera(ground, a.cam_pos, a.R_wc)), axis=0)[0]
+    assert float(d @ axis) / np.linalg.norm(axis) > math.cos(math.radians(10))
+    fv, fu = np.nonzero(front)
+    # the front is the same end as the twin's body labels name
+    bf = np.argwhere(b.part == PART_FRONT)[:, ::-1].mean(0) - c
+    af = np.array([fu.mean(), fv.mean()]) - c
+    assert float(bf @ af) > 0
+    if name == "goal":  # seen from behind, the two rules disagree: the roof's parallax
+        inter = (front & (b.part == PART_FRONT)).sum() / (front | (b.part == PART_FRONT)).sum()
+        assert inter < 0.9
+
+
+def test_unknown_part_labels_are_a_clear_error(sim_cfg, camera_cfg):
+    from nser.sim.twin import Twin
+
+    with pytest.raises(ConfigError, match="sim.part_labels"):
+        Twin(dict(sim_cfg, part_labels="click"), camera_cfg)

@@ -3,6 +3,9 @@ name: twin
 renderer: tiny          # tiny (TinyRenderer, default) | egl (needs Mesa EGL) | auto
 quality: low            # low | high (the paper's two render configurations)
 seed: 0                 # textures, distractors
+part_labels: body       # what the front/back map means: body (each pixel's surface point against the plane
+                        #   across the car through its footprint centre) | annotation (the paper's
+                        #   annotation rule, as nser.annotate labels real frames: docs/perception.md)
 distractors: 0          # random primitive objects on the carpet (kept 0.9 m from the car)
 camera_offset: [0.0, 0.0, 0.0]   # camera position in the drone body frame (m)
 car:

@@ -21,6 +21,7 @@ from typing import Any
 
 from nser.core.errors import ConfigError
 from nser.geometry.heading import KEYPOINT_ORDERS
+from nser.geometry.split import PART_LABELS
 from nser.sim.textures import CARPET_STYLES
 from nser.sim.trajectories import TRAJECTORIES
 from nser.sim.twin import GIMBAL_RANGE_DEG, QUALITIES, RENDERERS
@@ -127,6 +128,7 @@ RULES: dict[str, Rule] = {
     # sim
     "sim.renderer": Choice(RENDERERS),
     "sim.quality": Choice(QUALITIES),
+    "sim.part_labels": Choice(PART_LABELS),
     "sim.seed": Int(),
     "sim.distractors": Int(0, 100),
     "sim.camera_offset": ListOf(Real(-10, 10), length=3),

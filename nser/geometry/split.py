@@ -8,7 +8,14 @@ from __future__ import annotations
 
 import numpy as np
 
+from nser.geometry.camera import Intrinsics
+from nser.geometry.heading import image_heading
 from nser.geometry.obb import PART_BACK, PART_FRONT, mask_centroid
+
+# what a twin's part map means (sim.part_labels): ``body``, each pixel's surface point in front
+# of or behind the plane across the car's heading through its footprint centre; ``annotation``,
+# the paper's annotation rule (:func:`heading_split`), as ``nser.annotate`` labels real frames
+PART_LABELS = ("body", "annotation")
 
 
 def split_by_front_point(mask: np.ndarray, front_xy: tuple[float, float]) -> np.ndarray:
@@ -23,3 +30,23 @@ def split_by_front_point(mask: np.ndarray, front_xy: tuple[float, float]) -> np.
     dots = (u - c[0]) * d[0] + (v - c[1]) * d[1]  # index coordinates, like the moments
     part[v, u] = np.where(dots > 0, PART_FRONT, PART_BACK)
     return part
+
+
+def heading_split(
+    mask: np.ndarray, intr: Intrinsics, yaw: float, pitch_down: float, heading: float
+) -> np.ndarray | None:
+    """The annotation rule with the front given by the car's ground ``heading`` (rad), not a
+    click: the mask split at its centroid, square to where the nose points on screen there
+    (:func:`nser.geometry.heading.image_heading`, the direction a told splitter is given). It is
+    the label a user of ``nser.annotate`` gives by clicking straight ahead of the car's middle.
+    ``None`` for an empty mask or a centroid whose ray misses the ground."""
+    m = np.asarray(mask) > 0
+    c = mask_centroid(m)
+    if c is None:
+        return None
+    d = image_heading(
+        intr.undistort(np.asarray(c, float).reshape(1, 2)), intr, yaw, pitch_down, heading
+    )
+    if d is None:
+        return None
+    return split_by_front_point(m, (c[0] + d[0], c[1] + d[1]))

@@ -25,6 +25,7 @@ from nser.core.io import atomic_write_bytes
 from nser.geometry.calibration import camera_intrinsics, render_maps
 from nser.geometry.camera import Intrinsics, camera_rotation
 from nser.geometry.obb import PART_BACK, PART_FRONT
+from nser.geometry.split import PART_LABELS, heading_split
 from nser.sim import appearance
 from nser.sim.assets import prepare_target_mesh, toy_car
 from nser.sim.randomize import SceneDraw, draw_scene
@@ -180,6 +181,8 @@ class Twin:
         self.cfg = sim
         self.quality = str(quality or sim.get("quality", "low"))
         check_choice("sim.quality", self.quality, QUALITIES)
+        self.part_labels = str(sim.get("part_labels", "body"))
+        check_choice("sim.part_labels", self.part_labels, PART_LABELS)
         self.q = sim["qualities"][self.quality]
         inputs = check_scene(sim, camera)
         seed = int(sim.get("seed", 0))
@@ -381,6 +384,11 @@ class Twin:
                 image, part = appearance.apply(image, part, self._appearance, frng)
         if image is not None and self._sensor is not None:  # per-frame sensor draws
             image = self._sensor(image, fseed)
+        if self.part_labels == "annotation" and part.any():  # the paper's labels, on the final mask
+            split = heading_split(
+                part > 0, self.intr, yaw, math.radians(self.gimbal_deg), self.scene.car_yaw
+            )
+            part = part if split is None else split
         return Frame(
             rgb=image,
             part=part,

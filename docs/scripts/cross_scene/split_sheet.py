@@ -44,27 +44,38 @@ def label(tile: np.ndarray, text: str) -> np.ndarray:
     return tile
 
 
-out, run, frames = Path(sys.argv[1]), Path(sys.argv[2]), [int(i) for i in sys.argv[3].split(",")]
-models = [a.split("=", 1) for a in sys.argv[4:]]
-shots = []
-for i in frames:
-    bgr = cv2.imread(str(run / "images" / f"{i:06d}.jpg"))
-    truth = cv2.imread(str(run / "parts" / f"{i:06d}.png"), cv2.IMREAD_UNCHANGED)
-    ys, xs = np.nonzero(truth)
-    shots.append((bgr, truth, (int(ys.mean()), int(xs.mean()))))
-rows = [
-    [label(crop(b, c), f"frame {i}") for (b, _, c), i in zip(shots, frames, strict=True)],
-    [label(crop(colour(t), c), "truth") for _, t, c in shots],
-]
-views = nose_views(run)
-for name, ckpt in models:
-    sp = SplitterPredictor(ckpt)
-    tiles = []
-    for (b, t, c), i in zip(shots, frames, strict=True):
-        nose = (views[f"{i:06d}"].direction(t > 0),) if sp.told else ()
-        tiles.append(label(crop(colour(sp.predict(b[..., ::-1].copy(), t > 0, *nose)), c), name))
-    rows.append(tiles)
-sheet = np.concatenate([np.concatenate(r, 1) for r in rows], 0)
-ok, buf = cv2.imencode(".jpg", sheet, [cv2.IMWRITE_JPEG_QUALITY, 90])
-atomic_write_bytes(out, buf.tobytes())
-print(out, sheet.shape)
+def main() -> None:
+    out, run, frames = (
+        Path(sys.argv[1]),
+        Path(sys.argv[2]),
+        [int(i) for i in sys.argv[3].split(",")],
+    )
+    models = [a.split("=", 1) for a in sys.argv[4:]]
+    shots = []
+    for i in frames:
+        bgr = cv2.imread(str(run / "images" / f"{i:06d}.jpg"))
+        truth = cv2.imread(str(run / "parts" / f"{i:06d}.png"), cv2.IMREAD_UNCHANGED)
+        ys, xs = np.nonzero(truth)
+        shots.append((bgr, truth, (int(ys.mean()), int(xs.mean()))))
+    rows = [
+        [label(crop(b, c), f"frame {i}") for (b, _, c), i in zip(shots, frames, strict=True)],
+        [label(crop(colour(t), c), "truth") for _, t, c in shots],
+    ]
+    views = nose_views(run)
+    for name, ckpt in models:
+        sp = SplitterPredictor(ckpt)
+        tiles = []
+        for (b, t, c), i in zip(shots, frames, strict=True):
+            nose = (views[f"{i:06d}"].direction(t > 0),) if sp.told else ()
+            tiles.append(
+                label(crop(colour(sp.predict(b[..., ::-1].copy(), t > 0, *nose)), c), name)
+            )
+        rows.append(tiles)
+    sheet = np.concatenate([np.concatenate(r, 1) for r in rows], 0)
+    ok, buf = cv2.imencode(".jpg", sheet, [cv2.IMWRITE_JPEG_QUALITY, 90])
+    atomic_write_bytes(out, buf.tobytes())
+    print(out, sheet.shape)
+
+
+if __name__ == "__main__":
+    main()
