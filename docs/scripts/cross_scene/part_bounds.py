@@ -25,17 +25,14 @@ python docs/scripts/cross_scene/part_bounds.py YOLO.pt SPLITTER.ckpt OUT.json NA
 
 import json
 import sys
-from pathlib import Path
 
 import numpy as np
-from yolo_parts import car_frames, parts_iou, straight
+from yolo_parts import parse_args, parts_iou, segmented, straight
 
 from nser.app.stages import resolved_config
 from nser.core.io import atomic_write_text
-from nser.geometry.camera import Intrinsics
 from nser.geometry.obb import PART_BACK, PART_FRONT
 from nser.perception.evaluation import nearest_parts
-from nser.perception.learned import build_segmenter
 from nser.perception.splitter import SplitterPredictor
 from nser.perception.yolo import mask_iou
 
@@ -59,12 +56,7 @@ def best_line(mask: np.ndarray, direction: np.ndarray, truth: np.ndarray) -> flo
 
 def main() -> None:
     yolo, ckpt, out_path = sys.argv[1:4]
-    sets = {
-        a.split("=", 1)[0]: a.split("=", 1)[1].split(",")
-        for a in sys.argv[4:]
-        if "=" in a and not a.startswith("perception.")
-    }
-    extra = [a for a in sys.argv[4:] if a.startswith("perception.")]
+    sets, extra = parse_args(sys.argv[4:])
     p = resolved_config(
         "perceval", [f"perception.yolo_weights={yolo}", f"perception.conf={GATE}", *extra]
     )["perception"]
@@ -73,36 +65,28 @@ def main() -> None:
     out: dict = {"config": {"perception": p, "splitter": ckpt, "gate": GATE}}
     for name, runs in sets.items():
         rows = []
-        for run in map(Path, runs):
-            intr = Intrinsics.from_dict(json.loads((run / "meta.json").read_text())["intrinsics"])
-            for t, truth, rgb, nose in car_frames(run):
-                key = rgb.shape[:2]
-                if key not in segmenters:
-                    segmenters[key] = build_segmenter(
-                        yolo, p, intr.scaled(rgb.shape[1] / intr.width)
-                    )
-                car = truth > 0
-                d_true = nose.direction(car)
-                paper = straight(car, d_true)
-                row = {
-                    "frame": f"{run.name}/{t.name}",
-                    "line_true": best_line(car, d_true, truth),
-                    "told_true": parts_iou(sp.predict(rgb, car, d_true), truth),
+        for run, t, truth, rgb, nose, seg in segmented(yolo, p, runs, segmenters):
+            car = truth > 0
+            d_true = nose.direction(car)
+            paper = straight(car, d_true)
+            row = {
+                "frame": f"{run.name}/{t.name}",
+                "line_true": best_line(car, d_true, truth),
+                "told_true": parts_iou(sp.predict(rgb, car, d_true), truth),
+            }
+            mask = None if seg is None else np.asarray(seg.mask) > 0
+            d = None if mask is None or mask.sum() < 4 else nose.direction(mask)
+            if seg is not None and seg.confidence >= GATE and d is not None:
+                told = sp.predict(rgb, mask, d)
+                row |= {
+                    "mask_iou": mask_iou(mask, car),
+                    "told": parts_iou(told, truth),
+                    "line": best_line(mask, d, truth),
+                    "true_split": parts_iou(nearest_parts(mask, truth), truth),
+                    "paper_straight": parts_iou(straight(mask, d), paper),
+                    "paper_told": parts_iou(told, paper),
                 }
-                seg = segmenters[key](rgb)
-                mask = None if seg is None else np.asarray(seg.mask) > 0
-                d = None if mask is None or mask.sum() < 4 else nose.direction(mask)
-                if seg is not None and seg.confidence >= GATE and d is not None:
-                    told = sp.predict(rgb, mask, d)
-                    row |= {
-                        "mask_iou": mask_iou(mask, car),
-                        "told": parts_iou(told, truth),
-                        "line": best_line(mask, d, truth),
-                        "true_split": parts_iou(nearest_parts(mask, truth), truth),
-                        "paper_straight": parts_iou(straight(mask, d), paper),
-                        "paper_told": parts_iou(told, paper),
-                    }
-                rows.append(row)
+            rows.append(row)
         res = {"frames": len(rows), "detected": float(np.mean(["told" in r for r in rows]))}
         res |= {k: float(np.mean([r.get(k, 0.0) for r in rows])) for k in KEYS}
         res |= {k: float(np.mean([r[k] for r in rows])) for k in ("line_true", "told_true")}

@@ -66,15 +66,33 @@ def car_frames(run: Path):
         yield t, truth, cv2.cvtColor(cv2.imread(str(t.image)), cv2.COLOR_BGR2RGB), views[t.name]
 
 
+def parse_args(args: list[str]) -> tuple[dict[str, list[str]], list[str]]:
+    """The ``NAME=RUN[,RUN...]`` sets and the ``perception.KEY=VALUE`` overrides of ``args``."""
+    sets = {
+        a.split("=", 1)[0]: a.split("=", 1)[1].split(",")
+        for a in args
+        if "=" in a and not a.startswith("perception.")
+    }
+    return sets, [a for a in args if a.startswith("perception.")]
+
+
+def segmented(yolo: str, p: dict, runs: list[str], segmenters: dict):
+    """:func:`car_frames` of each run with YOLO's segmentation of the frame (None: no car),
+    as ``(run, frame row, true part map, RGB frame, nose view, segmentation)``; ``segmenters``
+    caches one segmenter a frame size."""
+    for run in map(Path, runs):
+        intr = Intrinsics.from_dict(json.loads((run / "meta.json").read_text())["intrinsics"])
+        for t, truth, rgb, nose in car_frames(run):
+            key = rgb.shape[:2]
+            if key not in segmenters:
+                segmenters[key] = build_segmenter(yolo, p, intr.scaled(rgb.shape[1] / intr.width))
+            yield run, t, truth, rgb, nose, segmenters[key](rgb)
+
+
 def main() -> None:
     yolo, ckpt, out_path, gates = sys.argv[1:5]
     gates = sorted(float(g) for g in gates.split(","))
-    sets = {
-        a.split("=", 1)[0]: a.split("=", 1)[1].split(",")
-        for a in sys.argv[5:]
-        if "=" in a and not a.startswith("perception.")
-    }
-    extra = [a for a in sys.argv[5:] if a.startswith("perception.")]
+    sets, extra = parse_args(sys.argv[5:])
     p = resolved_config(
         "perceval", [f"perception.yolo_weights={yolo}", f"perception.conf={gates[0]}", *extra]
     )["perception"]
@@ -83,33 +101,25 @@ def main() -> None:
     out: dict = {"config": {"perception": p, "splitter": ckpt, "gates": gates}}
     for name, runs in sets.items():
         rows = []
-        for run in map(Path, runs):
-            intr = Intrinsics.from_dict(json.loads((run / "meta.json").read_text())["intrinsics"])
-            for t, truth, rgb, nose in car_frames(run):
-                key = rgb.shape[:2]
-                if key not in segmenters:
-                    segmenters[key] = build_segmenter(
-                        yolo, p, intr.scaled(rgb.shape[1] / intr.width)
-                    )
-                seg = segmenters[key](rgb)
-                car = truth > 0
-                d_true = nose.direction(car)
-                row = {
-                    "frame": f"{run.name}/{t.name}",
-                    "confidence": 0.0 if seg is None else float(seg.confidence),
-                    "told_truemask": parts_iou(sp.predict(rgb, car, d_true), truth),
-                    "straight_truemask": parts_iou(straight(car, d_true), truth),
+        for run, t, truth, rgb, nose, seg in segmented(yolo, p, runs, segmenters):
+            car = truth > 0
+            d_true = nose.direction(car)
+            row = {
+                "frame": f"{run.name}/{t.name}",
+                "confidence": 0.0 if seg is None else float(seg.confidence),
+                "told_truemask": parts_iou(sp.predict(rgb, car, d_true), truth),
+                "straight_truemask": parts_iou(straight(car, d_true), truth),
+            }
+            mask = None if seg is None else np.asarray(seg.mask) > 0
+            d = None if mask is None or mask.sum() < 4 else nose.direction(mask)
+            if d is not None:
+                row |= {
+                    "mask_iou": mask_iou(mask, car),
+                    "told": parts_iou(sp.predict(rgb, mask, d), truth),
+                    "straight": parts_iou(straight(mask, d), truth),
+                    "true_split": parts_iou(nearest_parts(mask, truth), truth),
                 }
-                mask = None if seg is None else np.asarray(seg.mask) > 0
-                d = None if mask is None or mask.sum() < 4 else nose.direction(mask)
-                if d is not None:
-                    row |= {
-                        "mask_iou": mask_iou(mask, car),
-                        "told": parts_iou(sp.predict(rgb, mask, d), truth),
-                        "straight": parts_iou(straight(mask, d), truth),
-                        "true_split": parts_iou(nearest_parts(mask, truth), truth),
-                    }
-                rows.append(row)
+            rows.append(row)
         res = {"frames": len(rows)}
         for g in gates:
             det = [r["confidence"] >= g and "told" in r for r in rows]
