@@ -27,13 +27,11 @@ import json
 import sys
 
 import numpy as np
-from yolo_parts import parse_args, parts_iou, segmented, straight
+from yolo_parts import parts_iou, segmented, setup, straight
 
-from nser.app.stages import resolved_config
 from nser.core.io import atomic_write_text
 from nser.geometry.obb import PART_BACK, PART_FRONT
 from nser.perception.evaluation import nearest_parts
-from nser.perception.splitter import SplitterPredictor
 from nser.perception.yolo import mask_iou
 
 GATE = 0.5
@@ -56,11 +54,7 @@ def best_line(mask: np.ndarray, direction: np.ndarray, truth: np.ndarray) -> flo
 
 def main() -> None:
     yolo, ckpt, out_path = sys.argv[1:4]
-    sets, extra = parse_args(sys.argv[4:])
-    p = resolved_config(
-        "perceval", [f"perception.yolo_weights={yolo}", f"perception.conf={GATE}", *extra]
-    )["perception"]
-    sp = SplitterPredictor(ckpt)
+    sets, p, sp = setup(yolo, ckpt, GATE, sys.argv[4:])
     segmenters: dict = {}
     out: dict = {"config": {"perception": p, "splitter": ckpt, "gate": GATE}}
     for name, runs in sets.items():

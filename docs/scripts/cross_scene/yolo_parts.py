@@ -66,14 +66,20 @@ def car_frames(run: Path):
         yield t, truth, cv2.cvtColor(cv2.imread(str(t.image)), cv2.COLOR_BGR2RGB), views[t.name]
 
 
-def parse_args(args: list[str]) -> tuple[dict[str, list[str]], list[str]]:
-    """The ``NAME=RUN[,RUN...]`` sets and the ``perception.KEY=VALUE`` overrides of ``args``."""
+def setup(yolo: str, ckpt: str, gate: float, args: list[str]):
+    """The ``NAME=RUN[,RUN...]`` sets of ``args``, the perception config (``perceval``'s, with
+    the YOLO, the lowest ``gate`` and the ``perception.KEY=VALUE`` overrides of ``args``) and
+    the splitter."""
     sets = {
         a.split("=", 1)[0]: a.split("=", 1)[1].split(",")
         for a in args
         if "=" in a and not a.startswith("perception.")
     }
-    return sets, [a for a in args if a.startswith("perception.")]
+    extra = [a for a in args if a.startswith("perception.")]
+    p = resolved_config(
+        "perceval", [f"perception.yolo_weights={yolo}", f"perception.conf={gate}", *extra]
+    )["perception"]
+    return sets, p, SplitterPredictor(ckpt)
 
 
 def segmented(yolo: str, p: dict, runs: list[str], segmenters: dict):
@@ -92,11 +98,7 @@ def segmented(yolo: str, p: dict, runs: list[str], segmenters: dict):
 def main() -> None:
     yolo, ckpt, out_path, gates = sys.argv[1:5]
     gates = sorted(float(g) for g in gates.split(","))
-    sets, extra = parse_args(sys.argv[5:])
-    p = resolved_config(
-        "perceval", [f"perception.yolo_weights={yolo}", f"perception.conf={gates[0]}", *extra]
-    )["perception"]
-    sp = SplitterPredictor(ckpt)
+    sets, p, sp = setup(yolo, ckpt, gates[0], sys.argv[5:])
     segmenters: dict = {}
     out: dict = {"config": {"perception": p, "splitter": ckpt, "gates": gates}}
     for name, runs in sets.items():
