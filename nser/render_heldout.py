@@ -13,6 +13,7 @@ resumes from the frames already rendered.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 import shutil
@@ -27,6 +28,7 @@ from nser.app.job import cli, to_container
 from nser.core.errors import ConfigError, check_choice, check_range
 from nser.core.io import atomic_dir, atomic_write_text, write_json
 from nser.data.runs import RunWriter, check_run, spec_hash
+from nser.geometry.split import PART_LABELS, part_map_as
 from nser.render.blender import CARPETS, Camera, render, scene_description, worker_command
 from nser.render.compare import twin_agreement, write_png
 from nser.render.geometry import envelope_views
@@ -74,12 +76,6 @@ def heldout_spec(cfg: DictConfig) -> tuple[dict, dict, dict]:
     scene's ``look`` options, from the job's config."""
     r = cfg.render_heldout
     sim, camera = to_container(cfg.sim), to_container(cfg.camera)
-    if str(sim.get("part_labels", "body")) != "body":
-        raise ConfigError(
-            f"sim.part_labels={sim['part_labels']!r}: Blender's frames carry the twin's body "
-            "labels only (each pixel's surface point against the plane across the car). Leave "
-            "sim.part_labels=body here, or make annotation labels with python -m nser.generate."
-        )
     altitude = float(r.altitude if r.altitude is not None else cfg.drone.altitude)
     rc = to_container(r)
     settings = {k: rc[k] for k in SETTINGS}
@@ -165,11 +161,14 @@ def _render_run(
     scene = scene_description(twin, look, work)
     settings = {**settings, "near": twin.near, "far": twin.far}
     car = twin.car
+    labels, pitch = str(spec["sim"].get("part_labels", PART_LABELS[0])), math.radians(r.gimbal_deg)
+    pinhole = dataclasses.replace(twin.intr, lens=None)  # what Blender renders
     with atomic_dir(final) as tmp:
         writer = RunWriter(tmp, str(r.image_format), int(r.jpeg_quality))
         frames = render(scene, cams, settings, work, car["yaw"], python=r.python)
         for i, (pose, cam, fr) in enumerate(zip(poses, cams, frames, strict=True)):
-            writer.add(fr.rgb, fr.part, _row(i, pose, cam, car, float(r.gimbal_deg)))
+            part = part_map_as(fr.part, labels, pinhole, pose[3], pitch, car["yaw"])
+            writer.add(fr.rgb, part, _row(i, pose, cam, car, float(r.gimbal_deg)))
         wall = time.perf_counter() - t0
         writer.finish(
             {

@@ -109,15 +109,35 @@ def test_bad_values_are_config_errors(tmp_path, key, value, needle):
     assert not (tmp_path / "runs").exists()
 
 
-def test_annotation_part_labels_are_refused_with_a_reason(tmp_path):
-    """Blender's frames carry body labels only: sim.part_labels=annotation is a clear error."""
+@needs_bpy
+@pytest.mark.parametrize("labels", ["annotation", "body"])
+def test_heldout_run_carries_the_part_labels_sim_names(tmp_path, labels):
+    """Blender's body part maps are written in the meaning ``sim.part_labels`` names, as the
+    twin's: annotation labels split each frame's car mask by the paper's rule."""
+    import cv2
+
+    from nser.data.runs import read_table
+    from nser.geometry.split import heading_split
     from nser.render_heldout import run
 
     cfg = _job_cfg(tmp_path)
-    cfg.sim.part_labels = "annotation"
-    with pytest.raises(ConfigError, match=r"sim.part_labels='annotation'.*nser.generate"):
-        run(cfg, tmp_path)
-    assert not (tmp_path / "runs").exists()
+    cfg.sim.part_labels = labels
+    run_dir = Path(run(cfg, tmp_path)["run_dir"])
+    table = read_table(run_dir)
+    intr = Intrinsics.from_dict(json.loads((run_dir / "meta.json").read_text())["intrinsics"])
+    straight = 0
+    for _, row in table.iterrows():
+        part = cv2.imread(
+            str(run_dir / "parts" / f"{int(row['frame']):06d}.png"), cv2.IMREAD_UNCHANGED
+        )
+        split = heading_split(
+            part > 0, intr, row["drone_yaw"], math.radians(row["gimbal_deg"]), row["car_yaw"]
+        )
+        straight += np.array_equal(part, split)
+    if labels == "annotation":
+        assert straight == len(table)
+    else:  # the body labels' boundary follows the car's height, not a line across the centroid
+        assert straight < len(table)
 
 
 @needs_bpy

@@ -65,6 +65,28 @@ def test_yolo_tiles_hold_the_car_at_native_scale(tiny_data, tmp_path):
         write_yolo_tiles(tiny_data / "dataset.yaml", tmp_path, tile=50)
 
 
+def test_cut_tiles_cut_the_car_at_a_tile_side(tmp_path):
+    """``yolo.cut_tiles``: a tile across the car keeps part of its box, cut at one tile side,
+    as a frame's edge cuts the car in flight; where no side can cut it, the whole box."""
+    from nser.core.errors import DataError
+    from nser.data.yolo_tiles import CUT_KEEP, tile_origin, write_yolo_tiles
+
+    mask = np.zeros((360, 640), bool)
+    mask[200:230, 280:340] = True
+    rng = np.random.default_rng(0)
+    for _ in range(200):
+        x, y = tile_origin(mask, 160, rng, around_car=True, cut=True)
+        assert 0 <= x <= 480 and 0 <= y <= 200
+        kept = mask[y : y + 160, x : x + 160].sum() / mask.sum()
+        assert CUT_KEEP[0] - 0.05 < kept < CUT_KEEP[1] + 0.05, kept
+    tiny = np.zeros((360, 640), bool)
+    tiny[200:201, 300:301] = True  # a one-pixel car cannot be cut: the tile holds it
+    x, y = tile_origin(tiny, 160, rng, around_car=True, cut=True)
+    assert tiny[y : y + 160, x : x + 160].sum() == 1
+    with pytest.raises(DataError, match="yolo.cut_tiles"):
+        write_yolo_tiles(tmp_path / "dataset.yaml", tmp_path, 64, 1, cut_share=1.5)
+
+
 def test_yolo_experiment_trains_offline_and_reports_mask_iou(tiny_data, tmp_path):
     out = tmp_path / "yolo"
     res = run_job(

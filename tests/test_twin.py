@@ -177,13 +177,15 @@ def test_shifted_twin_keeps_ground_truth_aligned(sim_cfg, camera_cfg):
 
 @pytest.mark.parametrize("name", ["goal", "front_left", "left"])
 def test_annotation_part_labels_follow_the_papers_rule(sim_cfg, camera_cfg, name):
-    """``sim.part_labels=annotation``: the same car pixels, split by a straight line across the
-    mask's centroid square to the on-screen nose, as ``nser.annotate`` labels real frames."""
+    """``sim.part_labels=annotation`` (the default): the same car pixels as ``body`` labels,
+    split by a straight line across the mask's centroid square to the on-screen nose, as
+    ``nser.annotate`` labels real frames."""
     from nser.sim.twin import Twin
 
+    assert sim_cfg["part_labels"] == "annotation"
     p = Pose2D.from_cfg(sim_cfg["goal"]) if name == "goal" else start_pose(name, sim_cfg["poses"])
     cam = dict(camera_cfg, width=320, height=180)
-    with Twin(sim_cfg, cam) as body, Twin(dict(sim_cfg, part_labels="annotation"), cam) as ann:
+    with Twin(dict(sim_cfg, part_labels="body"), cam) as body, Twin(sim_cfg, cam) as ann:
         b, a = (t.render(p.x, p.y, 1.1, p.yaw, rgb=False) for t in (body, ann))
     assert np.array_equal(a.mask, b.mask)
     front, back = a.part == PART_FRONT, a.part == PART_BACK

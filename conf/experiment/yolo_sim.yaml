@@ -11,6 +11,8 @@ yolo:
   imgsz: 320             # the size whole frames are seen at (inference, held-out IoU; training without tiles)
   train_tile: null       # int: train on native-resolution tiles of this side instead (yolo_tiles.py)
   tiles_per_frame: 2     #   tiles of each train frame: one around the car, the rest anywhere
+  cut_tiles: 0.0         #   share of the around-car tiles a tile side cuts the car in (the car
+                         #   cut by the frame's edge, met in flight while turning)
   epochs: 40
   batch: 16
   nbs: 64                # nominal batch (gradients accumulate up to it; ultralytics' 64)

@@ -3,9 +3,11 @@ name: twin
 renderer: tiny          # tiny (TinyRenderer, default) | egl (needs Mesa EGL) | auto
 quality: low            # low | high (the paper's two render configurations)
 seed: 0                 # textures, distractors
-part_labels: body       # what the front/back map means: body (each pixel's surface point against the plane
-                        #   across the car through its footprint centre) | annotation (the paper's
-                        #   annotation rule, as nser.annotate labels real frames: docs/perception.md)
+part_labels: annotation # what the front/back map means: annotation (the paper's annotation rule, a
+                        #   straight split across the mask's centroid square to the nose, as
+                        #   nser.annotate labels real frames) | body (each pixel's surface point
+                        #   against the plane across the car through its footprint centre;
+                        #   docs/perception.md, "What front and back mean")
 distractors: 0          # random primitive objects on the carpet (kept 0.9 m from the car)
 camera_offset: [0.0, 0.0, 0.0]   # camera position in the drone body frame (m)
 car:

@@ -296,6 +296,7 @@ RULES: dict[str, Rule] = {
     "yolo.batch": POSITIVE_INT,
     "yolo.imgsz": Int(32, 8192),
     "yolo.workers": Int(0, 256),
+    "yolo.cut_tiles": Real(0, 1),
     # benchmark / export
     "benchmark.trials": POSITIVE_INT,
     "benchmark.warmup": Int(0),

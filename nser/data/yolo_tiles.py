@@ -27,14 +27,51 @@ from nser.data.runs import CLASS_NAMES, yolo_label
 log = logging.getLogger(__name__)
 
 
+CUT_KEEP = (0.25, 0.85)  # share of the car box's extent a cutting tile keeps, across the cut
+
+
+def _cut_origin(
+    xs: np.ndarray, ys: np.ndarray, w: int, h: int, tile: int, rng: np.random.Generator
+) -> tuple[int, int] | None:
+    """A corner whose tile side crosses the car's box, keeping a random ``CUT_KEEP`` share of
+    it inside (the car a frame's edge cuts, as flights meet it while turning); the other axis
+    holds the box where it fits. None where no side can cut it inside the frame."""
+    box = ((int(xs.min()), int(xs.max()) + 1, w), (int(ys.min()), int(ys.max()) + 1, h))
+    for side in rng.permutation(4):
+        axis, far = divmod(int(side), 2)  # axis 0: x, 1: y; far: the tile's right/bottom side
+        lo, hi, size = box[axis]
+        keep = int(round(rng.uniform(*CUT_KEEP) * (hi - lo)))
+        o = lo + keep - tile if far else hi - keep
+        if not 0 <= o <= size - tile or keep < 1:
+            continue
+        olo, ohi, osize = box[1 - axis]
+        c_lo, c_hi = max(0, ohi - tile), min(osize - tile, olo)
+        other = (
+            int(rng.integers(c_lo, c_hi + 1))
+            if c_lo <= c_hi
+            else int(rng.integers(0, max(0, osize - tile) + 1))
+        )
+        return (o, other) if axis == 0 else (other, o)
+    return None
+
+
 def tile_origin(
-    mask: np.ndarray, tile: int, rng: np.random.Generator, around_car: bool
+    mask: np.ndarray,
+    tile: int,
+    rng: np.random.Generator,
+    around_car: bool,
+    cut: bool = False,
 ) -> tuple[int, int]:
     """Top-left corner (x, y) of a ``tile``-sided crop: holding the car's whole box at a random
-    place when ``around_car`` (and a car is there), anywhere in the frame otherwise."""
+    place when ``around_car`` (and a car is there), across the car so that a tile side cuts it
+    when ``cut`` as well, anywhere in the frame otherwise."""
     h, w = mask.shape
     x_hi, y_hi = max(0, w - tile), max(0, h - tile)
     ys, xs = np.nonzero(mask)
+    if around_car and len(xs) and cut:
+        origin = _cut_origin(xs, ys, w, h, tile, rng)
+        if origin is not None:
+            return origin
     if around_car and len(xs):
         # the corner range that keeps [x0, x1] inside the tile, clipped to the frame
         x_lo_c, x_hi_c = max(0, xs.max() + 1 - tile), min(x_hi, xs.min())
@@ -57,7 +94,12 @@ def _images(entries: str | Sequence[str]) -> list[Path]:
 
 
 def _tile_split(
-    entries: str | Sequence[str], dst: Path, tile: int, per_frame: int, rng: np.random.Generator
+    entries: str | Sequence[str],
+    dst: Path,
+    tile: int,
+    per_frame: int,
+    rng: np.random.Generator,
+    cut_share: float = 0.0,
 ) -> int:
     """Write the tiles of every frame ``entries`` list into ``dst/{images,labels}``."""
     (dst / "images").mkdir(parents=True)
@@ -79,7 +121,8 @@ def _tile_split(
                 "choose a tile no larger than the frame's short side."
             )
         for k in range(per_frame):
-            x, y = tile_origin(mask > 0, tile, rng, around_car=k == 0)
+            cut = k == 0 and cut_share > 0 and rng.random() < cut_share
+            x, y = tile_origin(mask > 0, tile, rng, around_car=k == 0, cut=cut)
             name = f"{i:06d}_{k}"
             cv2.imwrite(
                 str(dst / "images" / f"{name}.jpg"),
@@ -94,27 +137,36 @@ def _tile_split(
 
 
 def write_yolo_tiles(
-    dataset_yaml: Path, out: Path, tile: int, per_frame: int = 2, seed: int = 0
+    dataset_yaml: Path,
+    out: Path,
+    tile: int,
+    per_frame: int = 2,
+    seed: int = 0,
+    cut_share: float = 0.0,
 ) -> Path:
     """A tiled copy of an ultralytics dataset yaml's splits under ``out`` and its yaml.
 
     Train frames give ``per_frame`` tiles (the first around the car, the rest anywhere: views
-    with the car cut or absent); val frames one tile around the car, so ultralytics' per-epoch
-    validation sees the scale it trains at. Written to a temporary folder, then renamed; an
-    existing complete copy is reused (same inputs, same seed)."""
+    with the car cut or absent); a ``cut_share`` of the first tiles lie across the car so that a
+    tile side cuts it (the car a frame's edge cuts). Val frames give one tile holding the car,
+    so ultralytics' per-epoch validation sees the scale it trains at. Written to a temporary
+    folder, then renamed; an existing complete copy is reused (same inputs, same seed)."""
     if tile < 32 or tile % 32:
         raise DataError(f"yolo.train_tile={tile!r} must be a multiple of 32 (YOLO's stride).")
     if per_frame < 1:
         raise DataError(f"yolo.tiles_per_frame={per_frame!r} must be >= 1.")
+    if not 0.0 <= cut_share <= 1.0:
+        raise DataError(f"yolo.cut_tiles={cut_share!r} must lie in [0, 1] (a share of tiles).")
     doc = yaml.safe_load(Path(dataset_yaml).read_text())
-    root = Path(out) / f"tiles{tile}x{per_frame}-s{seed}"
+    cut_tag = f"-cut{cut_share:g}" if cut_share else ""
+    root = Path(out) / f"tiles{tile}x{per_frame}-s{seed}{cut_tag}"
     yaml_path = root / "dataset.yaml"
     if yaml_path.is_file():
         return yaml_path
     tmp = root.with_name(root.name + ".tmp")
     shutil.rmtree(tmp, ignore_errors=True)
     rng = np.random.default_rng(seed)
-    n_train = _tile_split(doc["train"], tmp / "train", tile, per_frame, rng)
+    n_train = _tile_split(doc["train"], tmp / "train", tile, per_frame, rng, cut_share)
     n_val = _tile_split(doc["val"], tmp / "val", tile, 1, rng)
     tiled = {
         "path": str(root.resolve()),

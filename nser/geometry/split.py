@@ -12,10 +12,11 @@ from nser.geometry.camera import Intrinsics
 from nser.geometry.heading import image_heading
 from nser.geometry.obb import PART_BACK, PART_FRONT, mask_centroid
 
-# what a twin's part map means (sim.part_labels): ``body``, each pixel's surface point in front
-# of or behind the plane across the car's heading through its footprint centre; ``annotation``,
-# the paper's annotation rule (:func:`heading_split`), as ``nser.annotate`` labels real frames
-PART_LABELS = ("body", "annotation")
+# what a twin's part map means (sim.part_labels): ``annotation`` (the default), the paper's
+# annotation rule (:func:`heading_split`), as ``nser.annotate`` labels real frames; ``body``,
+# each pixel's surface point in front of or behind the plane across the car's heading through
+# its footprint centre
+PART_LABELS = ("annotation", "body")
 
 
 def split_by_front_point(mask: np.ndarray, front_xy: tuple[float, float]) -> np.ndarray:
@@ -50,3 +51,20 @@ def heading_split(
     if d is None:
         return None
     return split_by_front_point(m, (c[0] + d[0], c[1] + d[1]))
+
+
+def part_map_as(
+    part: np.ndarray,
+    labels: str,
+    intr: Intrinsics,
+    yaw: float,
+    pitch_down: float,
+    heading: float,
+) -> np.ndarray:
+    """A renderer's body part map in the meaning ``labels`` (:data:`PART_LABELS`) names: as it
+    comes for ``body``; for ``annotation`` the same car pixels split by :func:`heading_split`
+    (kept as they come where that has no split: an empty mask, a centroid off the ground)."""
+    if labels == "body" or not np.any(part):
+        return part
+    split = heading_split(np.asarray(part) > 0, intr, yaw, pitch_down, heading)
+    return part if split is None else split

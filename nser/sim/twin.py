@@ -1,8 +1,9 @@
 """The digital twin: scene + room + gimbal camera, rendering RGB with exact ground truth.
 
-Ground truth for every frame: the car mask, the front/back part map (the car's depth pixels
-unprojected into the car frame and split at its footprint centre), the optical-axis depth, car and
-drone poses, intrinsics and extrinsics. With ``rgb=False`` only the objects are rendered (the car
+Ground truth for every frame: the car mask, the front/back part map (``sim.part_labels``: the
+paper's annotation split of the mask, or the car's depth pixels unprojected into the car frame and
+split at its footprint centre), the optical-axis depth, car and drone poses, intrinsics and
+extrinsics. With ``rgb=False`` only the objects are rendered (the car
 needs no room to be segmented).
 """
 
@@ -25,7 +26,7 @@ from nser.core.io import atomic_write_bytes
 from nser.geometry.calibration import camera_intrinsics, render_maps
 from nser.geometry.camera import Intrinsics, camera_rotation
 from nser.geometry.obb import PART_BACK, PART_FRONT
-from nser.geometry.split import PART_LABELS, heading_split
+from nser.geometry.split import PART_LABELS, part_map_as
 from nser.sim import appearance
 from nser.sim.assets import prepare_target_mesh, toy_car
 from nser.sim.randomize import SceneDraw, draw_scene
@@ -181,7 +182,7 @@ class Twin:
         self.cfg = sim
         self.quality = str(quality or sim.get("quality", "low"))
         check_choice("sim.quality", self.quality, QUALITIES)
-        self.part_labels = str(sim.get("part_labels", "body"))
+        self.part_labels = str(sim.get("part_labels", PART_LABELS[0]))
         check_choice("sim.part_labels", self.part_labels, PART_LABELS)
         self.q = sim["qualities"][self.quality]
         inputs = check_scene(sim, camera)
@@ -384,11 +385,15 @@ class Twin:
                 image, part = appearance.apply(image, part, self._appearance, frng)
         if image is not None and self._sensor is not None:  # per-frame sensor draws
             image = self._sensor(image, fseed)
-        if self.part_labels == "annotation" and part.any():  # the paper's labels, on the final mask
-            split = heading_split(
-                part > 0, self.intr, yaw, math.radians(self.gimbal_deg), self.scene.car_yaw
-            )
-            part = part if split is None else split
+        # the labels' meaning (sim.part_labels), on the final mask
+        part = part_map_as(
+            part,
+            self.part_labels,
+            self.intr,
+            yaw,
+            math.radians(self.gimbal_deg),
+            self.scene.car_yaw,
+        )
         return Frame(
             rgb=image,
             part=part,

@@ -143,7 +143,12 @@ def train_yolo_task(c: dict, out: Path) -> dict[str, Any]:
 
         tile = int(y["train_tile"])
         data = write_yolo_tiles(
-            data, out, tile, int(y.get("tiles_per_frame", 2)), int(y.get("seed", 0))
+            data,
+            out,
+            tile,
+            int(y.get("tiles_per_frame", 2)),
+            int(y.get("seed", 0)),
+            float(y.get("cut_tiles", 0.0)),
         )
         train_y["imgsz"] = tile
     loggers = build_loggers(c.get("logger"), out, str(c.get("experiment_name", "yolo")), c)

@@ -4,7 +4,8 @@ For each frame with a visible car in the run folders given, the YOLO segmenter o
 ``perception`` config (``perceval``'s composition, so its gate, refinement and size) finds the
 car mask; then the parts are scored against the true part map (mean of front and back IoU; a frame
 where YOLO finds nothing scores 0; ``not_the_car`` counts the detected frames whose instance has
-IoU < 0.05 with the car) under four splits of the mask:
+IoU < 0.05 with the car) under four splits of the mask, over all frames and apart for frames
+whose car is whole in view (``inside``) and frames whose car a frame edge cuts (``cut_by_edge``):
 
 - ``told``:     the splitter checkpoint given (``model.context=told``), told the frame's nose;
 - ``straight``: the straight line across the mask's centroid, square to the told nose (the split a
@@ -51,6 +52,34 @@ def straight(mask: np.ndarray, direction: np.ndarray) -> np.ndarray:
     out = np.zeros(mask.shape, np.uint8)
     out[v, u] = np.where(s > 0, PART_FRONT, PART_BACK)
     return out
+
+
+def cut_by_edge(mask: np.ndarray) -> bool:
+    """The car touches the frame's border: part of it lies outside the view."""
+    return bool(mask[0].any() or mask[-1].any() or mask[:, 0].any() or mask[:, -1].any())
+
+
+def aggregate(rows: list[dict], gate: float) -> dict:
+    """Detection and the mean scores of ``rows`` at ``gate`` (a miss scoring 0), and their
+    means over the detected frames."""
+    if not rows:
+        return {}
+    det = [r["confidence"] >= gate and "told" in r for r in rows]
+    return {
+        "detected": float(np.mean(det)),
+        # the most confident instance is something else (a mat, a distractor)
+        "not_the_car": int(sum(d and r["mask_iou"] < 0.05 for r, d in zip(rows, det, strict=True))),
+        **{
+            k: float(np.mean([r[k] if d else 0.0 for r, d in zip(rows, det, strict=True)]))
+            for k in ("mask_iou", "told", "straight", "true_split")
+        },
+        **{
+            f"{k}_on_detected": float(
+                np.mean([r[k] for r, d in zip(rows, det, strict=True) if d] or [np.nan])
+            )
+            for k in ("mask_iou", "told", "straight", "true_split")
+        },
+    }
 
 
 def car_frames(run: Path):
@@ -111,6 +140,7 @@ def main() -> None:
                 "confidence": 0.0 if seg is None else float(seg.confidence),
                 "told_truemask": parts_iou(sp.predict(rgb, car, d_true), truth),
                 "straight_truemask": parts_iou(straight(car, d_true), truth),
+                "cut": cut_by_edge(car),
             }
             mask = None if seg is None else np.asarray(seg.mask) > 0
             d = None if mask is None or mask.sum() < 4 else nose.direction(mask)
@@ -124,23 +154,11 @@ def main() -> None:
             rows.append(row)
         res = {"frames": len(rows)}
         for g in gates:
-            det = [r["confidence"] >= g and "told" in r for r in rows]
-            res[f"gate_{g}"] = {
-                "detected": float(np.mean(det)),
-                # the most confident instance is something else (a mat, a distractor)
-                "not_the_car": int(
-                    sum(d and r["mask_iou"] < 0.05 for r, d in zip(rows, det, strict=True))
-                ),
-                **{
-                    k: float(np.mean([r[k] if d else 0.0 for r, d in zip(rows, det, strict=True)]))
-                    for k in ("mask_iou", "told", "straight", "true_split")
-                },
-                **{
-                    f"{k}_on_detected": float(
-                        np.mean([r[k] for r, d in zip(rows, det, strict=True) if d] or [np.nan])
-                    )
-                    for k in ("mask_iou", "told", "straight", "true_split")
-                },
+            res[f"gate_{g}"] = aggregate(rows, g) | {
+                # the car whole in the frame, and the car a frame edge cuts
+                where: {"frames": sum(r["cut"] == cut for r in rows)}
+                | aggregate([r for r in rows if r["cut"] == cut], g)
+                for where, cut in (("inside", False), ("cut_by_edge", True))
             }
         res |= {
             k: float(np.mean([r[k] for r in rows])) for k in ("told_truemask", "straight_truemask")
