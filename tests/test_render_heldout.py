@@ -146,7 +146,7 @@ def test_blender_ground_truth_agrees_with_the_twin(sim_cfg, camera_cfg, tmp_path
     from nser.sim.twin import Twin
 
     cam = dict(camera_cfg, width=64, height=36, hfov_deg=25.0)
-    twin = Twin(sim_cfg, cam, quality="low")
+    twin = Twin(dict(sim_cfg, part_labels="body"), cam, quality="low")  # Blender's own labels
     try:
         twin.set_gimbal(45.0)
         poses = [(-0.8, 0.0, 0.8, 0.0), (0.0, 0.8, 0.8, -math.pi / 2)]
